@@ -1,0 +1,5 @@
+import sys
+
+from pamtune.cli import main
+
+sys.exit(main())
