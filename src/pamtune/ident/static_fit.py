@@ -177,6 +177,16 @@ def _match_levels(values: Iterable[float], levels: np.ndarray, field_name: str, 
     return out
 
 
+def _quantity(text: str, kind: str, field_name: str) -> float:
+    """``parse_quantity`` that also takes a bare number string as SI."""
+    from ..units import parse_quantity
+
+    try:
+        return float(text)
+    except ValueError:
+        return parse_quantity(text, kind, field_name)
+
+
 def parse_selection(text: str, data: ForceMap, by: str) -> np.ndarray:
     """Rows to train on from a CLI selection string.
 
@@ -194,8 +204,6 @@ def parse_selection(text: str, data: ForceMap, by: str) -> np.ndarray:
     ndarray of bool
         Training mask over the rows.
     """
-    from ..units import parse_quantity
-
     col = data.pressure_pa if by == "pressure" else data.length_m
     levels = np.unique(col)
     field_name = f"--train-{by}s"
@@ -216,15 +224,15 @@ def parse_selection(text: str, data: ForceMap, by: str) -> np.ndarray:
             u = hi_m.group(1) if hi_m else ""
             if lo_s.strip() and not re.search(r"[a-zA-Z]", lo_s):
                 lo_s = lo_s + u
-            lo = parse_quantity(lo_s, by, field_name) if lo_s.strip() else -np.inf
-            hi = parse_quantity(hi_s, by, field_name)
+            lo = _quantity(lo_s, by, field_name) if lo_s.strip() else -np.inf
+            hi = _quantity(hi_s, by, field_name)
             sel = levels[(levels >= lo * (1 - 1e-9)) & (levels <= hi * (1 + 1e-9))]
             if sel.size == 0:
                 raise ConfigError(field_name, item, f"a range containing some of the data's levels "
                                   f"({levels.min():g}..{levels.max():g} {unit})")
             chosen.extend(sel.tolist())
         else:
-            chosen.extend(_match_levels([parse_quantity(item, by, field_name)], levels, field_name, unit))
+            chosen.extend(_match_levels([_quantity(item, by, field_name)], levels, field_name, unit))
     if not chosen:
         raise ConfigError(field_name, text, "at least one level")
     return np.isin(col, np.array(chosen))
