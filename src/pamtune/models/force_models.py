@@ -335,11 +335,12 @@ def mooney_rivlin_tube_energy_derivative(l: np.ndarray, l0: float, L: float, n: 
     ----------
     l : ndarray
         Muscle length [m].
-    l0, L, n : float
-        Bladder rest length [m], braid-thread length [m], turns [-].
-    t0 : float
+    l0, L, n : float or ndarray
+        Bladder rest length [m], braid-thread length [m], turns [-] (arrays broadcast with
+        ``l``, so that many designs are evaluated at once).
+    t0 : float or ndarray
         Rest wall thickness [m].
-    c10, c01 : float
+    c10, c01 : float or ndarray
         Mooney-Rivlin constants [Pa].
 
     Returns
@@ -348,12 +349,12 @@ def mooney_rivlin_tube_energy_derivative(l: np.ndarray, l0: float, L: float, n: 
         ``dE/dl`` [N]: negative below ``l0`` (the bladder resists contraction), positive above.
     """
     l = np.asarray(l, dtype=float)
-    Ro = 0.5 * float(diameter(l0, L, n))
-    Ri = max(Ro - t0, 1e-9)
+    Ro = 0.5 * np.asarray(diameter(l0, L, n), dtype=float)
+    Ri = np.maximum(Ro - t0, 1e-9)
     ro2 = (L * L - l * l) / (4.0 * PI * PI * n * n)
     dro2 = -l / (2.0 * PI * PI * n * n)
     lam1 = l / l0
-    out = np.zeros(np.shape(l))
+    out = 0.0
     for x, w in zip(_GL_X, _GL_W):
         R = Ri + x * (Ro - Ri)
         r2 = np.maximum(ro2 - (Ro * Ro - R * R) * l0 / l, 1e-18)
@@ -366,7 +367,7 @@ def mooney_rivlin_tube_energy_derivative(l: np.ndarray, l0: float, L: float, n: 
         i2_2 = -2 / lam2 ** 3 + 2 * lam1 ** 2 * lam2
         dW = (c10 * i1_1 + c01 * i2_1) / l0 + (c10 * i1_2 + c01 * i2_2) * dlam2
         out = out + w * (Ro - Ri) * dW * 2.0 * PI * R * l0
-    return out
+    return np.asarray(out, dtype=float) * np.ones(np.shape(l))
 
 
 @register_model
