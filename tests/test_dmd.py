@@ -121,7 +121,7 @@ def test_nonlinear_pendulum_with_delay_embedding_reports_error():
     pred = m.predict(H[:, n_train], horizon)
     err = prediction_error(pred[0], theta[n_train:n_train + horizon + 1])
     print(f"pendulum: rank {m.rank}, held-out rollout rel RMS {err['rel_rms']:.3f}, max {err['max_abs']:.3f} rad")
-    assert np.isfinite(err["rel_rms"]) and err["rel_rms"] < 0.2
+    assert np.isfinite(err["rel_rms"]) and err["rel_rms"] < 0.05
     # the dominant pair sits near the pendulum's damped small-angle frequency (nonlinearity lowers it)
     w = np.abs(np.imag(m.continuous_eigenvalues))
     w_small = np.sqrt(9.81 / 0.5 - 0.2 ** 2)
