@@ -184,40 +184,64 @@ def _fp(v: float, ss: int) -> int:
     return int(round(((v + 0.5) * ss - 0.5) * (1 << _SHIFT)))
 
 
+def _local_alpha(scene: ArmScene, alpha: np.ndarray, pts: np.ndarray, pad: float, draw) -> None:
+    """Draw a shape on a supersampled canvas covering only its bounding box and max it into
+    the full-resolution coverage ``alpha`` (float32 0..1).
+
+    ``draw(canvas, fp)`` draws with ``fp(x, y)`` -> fixed-point canvas coordinates.
+    """
+    ss = scene.supersample
+    H, W = alpha.shape
+    x0 = max(0, int(math.floor(pts[:, 0].min() - pad)) - 1)
+    y0 = max(0, int(math.floor(pts[:, 1].min() - pad)) - 1)
+    x1 = min(W, int(math.ceil(pts[:, 0].max() + pad)) + 2)
+    y1 = min(H, int(math.ceil(pts[:, 1].max() + pad)) + 2)
+    if x1 <= x0 or y1 <= y0:
+        return
+    big = np.zeros(((y1 - y0) * ss, (x1 - x0) * ss), np.uint8)
+    draw(big, lambda x, y: (_fp(x - x0, ss), _fp(y - y0, ss)))
+    if ss > 1:
+        small = cv2.resize(big, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+    else:
+        small = big
+    np.maximum(alpha[y0:y1, x0:x1], small.astype(np.float32) / 255.0, out=alpha[y0:y1, x0:x1])
+
+
 def _coverage_discs(scene: ArmScene, centres: Iterable[Sequence[float]], radius: float) -> np.ndarray:
     ss = scene.supersample
-    big = np.zeros((scene.height * ss, scene.width * ss), np.uint8)
+    alpha = np.zeros((scene.height, scene.width), np.float32)
     r = int(round(radius * ss * (1 << _SHIFT)))
     for c in centres:
-        cv2.circle(big, (_fp(c[0], ss), _fp(c[1], ss)), r, 255, -1, cv2.LINE_8, _SHIFT)
-    return _down(big, scene)
+        c = np.asarray(c, float).reshape(1, 2)
+        _local_alpha(scene, alpha, c, radius + 1, lambda big, fp, c=c: cv2.circle(
+            big, fp(c[0, 0], c[0, 1]), r, 255, -1, cv2.LINE_8, _SHIFT))
+    return alpha
 
 
 def _coverage_links(scene: ArmScene, segments: Iterable[tuple[Sequence[float], Sequence[float]]]) -> np.ndarray:
     ss = scene.supersample
-    big = np.zeros((scene.height * ss, scene.width * ss), np.uint8)
+    alpha = np.zeros((scene.height, scene.width), np.float32)
     t = max(1, int(round(scene.link_width_px * ss)))
     for a, b in segments:
-        cv2.line(big, (_fp(a[0], ss), _fp(a[1], ss)), (_fp(b[0], ss), _fp(b[1], ss)), 255, t, cv2.LINE_8, _SHIFT)
-    return _down(big, scene)
-
-
-def _down(big: np.ndarray, scene: ArmScene) -> np.ndarray:
-    if scene.supersample == 1:
-        return big.astype(np.float32) / 255.0
-    small = cv2.resize(big, (scene.width, scene.height), interpolation=cv2.INTER_AREA)
-    return small.astype(np.float32) / 255.0
+        seg = np.array([a, b], float)
+        _local_alpha(scene, alpha, seg, scene.link_width_px, lambda big, fp, seg=seg: cv2.line(
+            big, fp(*seg[0]), fp(*seg[1]), 255, t, cv2.LINE_8, _SHIFT))
+    return alpha
 
 
 def _composite(img: np.ndarray, alpha: np.ndarray, bgr: Sequence[int]) -> None:
-    a = alpha[..., None]
-    img *= 1.0 - a
-    img += a * np.asarray(bgr, np.float32)
+    """``img = img * (1 - alpha) + bgr * alpha``, only inside the bounding box of ``alpha > 0``."""
+    x, y, w, h = cv2.boundingRect((alpha > 0).view(np.uint8))
+    if w == 0 or h == 0:
+        return
+    a = alpha[y:y + h, x:x + w, None]
+    roi = img[y:y + h, x:x + w]
+    roi *= 1.0 - a
+    roi += a * np.asarray(bgr, np.float32)
 
 
 def _background(scene: ArmScene, rng: np.random.Generator) -> np.ndarray:
-    img = np.empty((scene.height, scene.width, 3), np.float32)
-    img[:] = np.asarray(scene.background_bgr, np.float32)
+    img = np.full((scene.height, scene.width, 3), scene.background_bgr, np.float32)
     if scene.clutter:
         shapes = [((20, 30, 200), (0.08, 0.1, 0.16, 0.3)), ((200, 80, 30), (0.8, 0.65, 0.95, 0.9)),
                   ((30, 200, 220), (0.82, 0.05, 0.97, 0.2))]
@@ -239,7 +263,8 @@ def _finish(scene: ArmScene, img: np.ndarray, rng: np.random.Generator) -> np.nd
         img = cv2.GaussianBlur(img, (0, 0), scene.blur_sigma_px)
     if scene.noise_std > 0:
         img += rng.normal(0.0, scene.noise_std, img.shape).astype(np.float32)
-    return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+    np.maximum(img, 0.0, out=img)
+    return cv2.convertScaleAbs(img)  # round, saturate to 0..255
 
 
 def _occluder(scene: ArmScene, img: np.ndarray, centre: Sequence[float], toward: Sequence[float]) -> None:
@@ -263,11 +288,14 @@ def _occluder(scene: ArmScene, img: np.ndarray, centre: Sequence[float], toward:
 
 
 def _coverage_poly(scene: ArmScene, quad: np.ndarray) -> np.ndarray:
-    ss = scene.supersample
-    big = np.zeros((scene.height * ss, scene.width * ss), np.uint8)
-    pts = np.array([[_fp(x, ss), _fp(y, ss)] for x, y in quad], np.int32)
-    cv2.fillPoly(big, [pts], 255, cv2.LINE_8, _SHIFT)
-    return _down(big, scene)
+    alpha = np.zeros((scene.height, scene.width), np.float32)
+    quad = np.asarray(quad, float)
+
+    def draw(big, fp):
+        cv2.fillPoly(big, [np.array([fp(x, y) for x, y in quad], np.int32)], 255, cv2.LINE_8, _SHIFT)
+
+    _local_alpha(scene, alpha, quad, 1.0, draw)
+    return alpha
 
 
 def render_arm(scene: ArmScene, elbow_angle_deg: float, seed: int | None = None) -> SyntheticFrame:
