@@ -42,10 +42,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_json_flag(s)
     s.set_defaults(func=run)
 
-    try:  # the dynamic fit needs the simulator; skip it where pamtune.sim is not built yet
+    try:  # the dynamic fit needs the simulator; skip it where it is not built yet
         from ..ident import dynamic_fit  # noqa: F401
-    except ImportError:
-        return
+    except ModuleNotFoundError as exc:
+        if exc.name in ("pamtune.ident.dynamic_fit", "pamtune.sim"):
+            return
+        raise
     dynamic_fit.register_cli(sub)
 
 
