@@ -42,13 +42,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_json_flag(s)
     s.set_defaults(func=run)
 
-    try:  # the dynamic fit needs the simulator; skip it where it is not built yet
-        from ..ident import dynamic_fit  # noqa: F401
-    except ModuleNotFoundError as exc:
-        if exc.name in ("pamtune.ident.dynamic_fit", "pamtune.sim"):
-            return
-        raise
-    dynamic_fit.register_cli(sub)
+    # the dynamic fit needs the simulator; it is registered once its module exists
+    import importlib
+    import importlib.util
+
+    if importlib.util.find_spec("pamtune.ident.dynamic_fit") is None:
+        return
+    importlib.import_module("pamtune.ident.dynamic_fit").register_cli(sub)
 
 
 def _no_kind(args: argparse.Namespace) -> int:
