@@ -71,6 +71,10 @@ class ArmScene:
         Fraction (0..1) of the diameter of ``occluded_target`` hidden by a grey card.
     occluded_target : str
         ``"shoulder"``, ``"elbow"`` or ``"hand"``.
+    occlusion_deg : float
+        Side the card comes from, relative to the link direction: 0 = along the link (the
+        centroid shifts along the link and the angle barely changes), 90 = from the side
+        (worst case for the angle).
     extra_targets : tuple of (x, y)
         Extra green discs (distractors) at these positions.
     clutter : bool
@@ -96,6 +100,7 @@ class ArmScene:
     gradient_deg: float = 0.0
     occlusion: float = 0.0
     occluded_target: str = "hand"
+    occlusion_deg: float = 90.0
     extra_targets: tuple[tuple[float, float], ...] = ()
     clutter: bool = False
 
@@ -268,8 +273,8 @@ def _finish(scene: ArmScene, img: np.ndarray, rng: np.random.Generator) -> np.nd
 
 
 def _occluder(scene: ArmScene, img: np.ndarray, centre: Sequence[float], toward: Sequence[float]) -> None:
-    """Grey card hiding ``scene.occlusion`` of the disc's diameter, coming from the side facing
-    away from ``toward`` (so the card never covers the other targets)."""
+    """Grey card hiding ``scene.occlusion`` of the disc's diameter, coming from the direction
+    ``occlusion_deg`` away from the link to ``toward``."""
     f = float(np.clip(scene.occlusion, 0.0, 1.0))
     if f <= 0:
         return
@@ -277,6 +282,8 @@ def _occluder(scene: ArmScene, img: np.ndarray, centre: Sequence[float], toward:
     d = c - np.asarray(toward, float)
     n = np.linalg.norm(d)
     d = d / n if n > 0 else np.array([1.0, 0.0])
+    t = math.radians(scene.occlusion_deg)
+    d = np.array([d[0] * math.cos(t) - d[1] * math.sin(t), d[0] * math.sin(t) + d[1] * math.cos(t)])
     p = np.array([-d[1], d[0]])
     r = scene.target_radius_px
     edge = r * (1.0 - 2.0 * f)  # card edge offset from the centre along d
