@@ -551,6 +551,9 @@ class TrackerConfig:
     accept_extra_blobs : bool
         Report ``ok`` with more than 3 blobs when the labelling is clearly decisive
         (margin >= 3 * ``margin_px``); otherwise extra blobs always give ``ambiguous``.
+    min_confidence : float
+        Below this confidence (e.g. a badly occluded target: blob areas very unequal) the frame
+        is reported ``ambiguous``.
     kalman : bool
         Smooth the reported angle with :class:`~pamtune.sensing.vision.kalman.AngleKalman`.
     kalman_accel_std_deg_s2, kalman_meas_std_deg : float
@@ -568,6 +571,7 @@ class TrackerConfig:
     margin_px: float = 3.0
     max_blobs: int = 8
     accept_extra_blobs: bool = False
+    min_confidence: float = 0.05
     kalman: bool = False
     kalman_accel_std_deg_s2: float = 3000.0
     kalman_meas_std_deg: float = 0.3
@@ -669,13 +673,15 @@ class BaseTracker:
             f_res = 0.5
         f_margin = 1.0 - math.exp(-lab.margin / 8.0) if math.isfinite(lab.margin) else 1.0
         a = areas[list(lab.order)] if len(areas) else np.ones(3)
-        f_area = float(np.clip((a.min() / max(a.max(), 1e-9)) / 0.7, 0.0, 1.0)) if len(a) else 1.0
+        f_area = float(np.clip((a.min() / max(a.max(), 1e-9) - 0.5) / 0.45, 0.0, 1.0)) if len(a) else 1.0
         f_count = 1.0 if n == 3 else 0.5
         conf = float(np.clip(f_res * f_margin * f_area * f_count, 0.0, 1.0))
         if not lab.decisive:
             return STATUS_AMBIGUOUS, min(conf, 0.3), lab.reason
         if n > 3 and not (c.accept_extra_blobs and lab.margin >= 3 * c.margin_px):
             return STATUS_AMBIGUOUS, min(conf, 0.3), f"{n} targets found, 3 expected (extra blobs)"
+        if conf < c.min_confidence:
+            return STATUS_AMBIGUOUS, conf, f"confidence {conf:.3f} below {c.min_confidence} (occluded or deformed target?)"
         return STATUS_OK, conf, ""
 
 
