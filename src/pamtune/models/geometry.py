@@ -8,11 +8,14 @@ All functions accept scalars or NumPy arrays and are compiled into the simulator
 """
 from __future__ import annotations
 
+from ._jit import physics
+
 import numpy as np
 
 PI = 3.141592653589793
 
 
+@physics
 def diameter(l, L, n):
     """Bladder diameter D(l) [m], eq. 3.7: ``D = sqrt((L^2 - l^2) / (pi^2 n^2))``.
 
@@ -28,11 +31,13 @@ def diameter(l, L, n):
     return np.sqrt((L * L - l * l) / (PI * PI * n * n))
 
 
+@physics
 def volume(l, L, n):
     """Chamber volume V(l) [m^3], eq. 3.8: ``V = l (L^2 - l^2) / (4 pi n^2)``."""
     return l * (L * L - l * l) / (4.0 * PI * n * n)
 
 
+@physics
 def dvolume_dl(l, L, n):
     """Derivative dV/dl [m^2], eq. 3.9: ``(L^2 - 3 l^2) / (4 pi n^2)``.
 
@@ -42,17 +47,20 @@ def dvolume_dl(l, L, n):
     return (L * L - 3.0 * l * l) / (4.0 * PI * n * n)
 
 
+@physics
 def braid_angle(l, L):
     """Braid angle theta [rad] between a thread and the muscle axis: ``cos(theta) = l / L``."""
     return np.arccos(l / L)
 
 
+@physics
 def zero_force_length(L):
     """Length [m] at which the pressure-driven tension vanishes, ``L / sqrt(3)``
     (braid angle 54.74 deg; the muscle's maximum contraction)."""
     return L / np.sqrt(3.0)
 
 
+@physics
 def max_contraction(l_rest, L):
     """Maximum contraction ratio ``1 - (L/sqrt(3)) / l_rest`` [-] of an ideal muscle."""
     return 1.0 - zero_force_length(L) / l_rest

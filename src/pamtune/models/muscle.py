@@ -17,11 +17,14 @@ resists further stretching, so in tension-positive form the braid term is
 """
 from __future__ import annotations
 
+from ._jit import physics
+
 import numpy as np
 
 from .geometry import dvolume_dl
 
 
+@physics
 def pressure_tension(dP, l, L, n):
     """Pressure-driven tension [N] of the ideal cylindrical muscle (eq. 3.10, tension positive).
 
@@ -44,12 +47,14 @@ def pressure_tension(dP, l, L, n):
     return -dP * dvolume_dl(l, L, n)
 
 
+@physics
 def braid_tension(l, l_rest, k_braid):
     """Restoring tension [N] of the braid stretched beyond its rest length (eq. 6.1 with the sign
     fixed): ``k_braid * max(l - l_rest, 0)``."""
     return k_braid * np.maximum(l - l_rest, 0.0)
 
 
+@physics
 def dashpot_tension(l_dot, c):
     """Tension [N] of the dashpot in parallel with the muscle (fig. 33): ``c * dl/dt``.
 
@@ -58,6 +63,7 @@ def dashpot_tension(l_dot, c):
     return c * l_dot
 
 
+@physics
 def tension(dP, l, l_dot, L, n, l_rest, k_braid, c):
     """Total muscle tension [N], tension positive (thesis F_mk of section 6.1).
 

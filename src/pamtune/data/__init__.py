@@ -1,0 +1,1 @@
+"""Data shipped with pamtune: named parameter sets (``params/*.toml``) and reference data."""

@@ -1,0 +1,415 @@
+"""The closed-loop step of the whole system, written once, run by every backend.
+
+The system (muscle + valves + PWM + load + PID + sensor) is advanced for a *block* of
+independent instances ("lanes") at a time: :func:`lane_controller` (sensor sample and PID, at the
+controller's rate) and :func:`lane_plant` (PWM, valve opening, one integration step, health
+checks and the online objectives) each update one lane ``i`` of the state matrix ``S``. They are
+plain Python over scalars calling the physics of :mod:`pamtune.models` and
+:func:`pamtune.control.pid.pid_update`, so
+
+* the ``numba`` backend compiles :func:`run_block` with all of them inlined, the lane loop
+  innermost so that consecutive independent lanes overlap in the CPU's pipelines;
+* the ``reference`` backend runs exactly the same functions in the Python interpreter;
+* a GPU backend could compile the same lane functions with ``numba.cuda`` (one thread per lane).
+
+Layouts
+-------
+``P`` : ``(n, N_PARAMS)`` per-instance parameters, columns in
+:data:`pamtune.params.spec.KERNEL_FIELDS` order followed by :data:`DERIVED` (see
+:func:`pamtune.sim.pack.pack`).
+``W`` : ``(N_ROWS, BLOCK)`` work matrix of a block: the parameters transposed (rows ``I_*``), then
+the lane states (rows ``S_*``). ``R`` : ``(BLOCK,)`` uint64 noise-generator states.
+``buf`` : ``(delay + 1, B)`` sensor dead-time ring buffer.
+``opts`` : batch-wide integer options ``OPT_*``.
+``out`` : ``(B, len(OUT_FIELDS))``; ``rec`` : ``(B, n_record, N_SIGNALS)``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..control.pid import pid_update
+from ..models._jit import physics
+from ..models.gas import pressure
+from ..models.geometry import volume
+from ..models.loads import acceleration, muscle_length
+from ..models.muscle import tension
+from ..models.pwm import pwm_step, valve_opening_step
+from ..models.valves import flow
+from ..params.spec import KERNEL_INDEX
+
+# ---- per-lane parameter rows (kernel fields, then derived ones) --------------------------------
+_K = KERNEL_INDEX
+I_L_REST = _K["muscle.rest_length_m"]
+I_L_INIT = _K["muscle.initial_length_m"]
+I_THREAD = _K["muscle.thread_length_m"]
+I_TURNS = _K["muscle.turns"]
+I_KB = _K["muscle.braid_stiffness_n_per_m"]
+I_C = _K["muscle.damping_n_s_per_m"]
+I_T = _K["gas.temperature_k"]
+I_R = _K["gas.gas_constant_j_per_kg_k"]
+I_PATM = _K["gas.atmospheric_pressure_pa"]
+I_PSUP = _K["supply.gauge_pressure_pa"]
+I_VC = _K["valve.sonic_conductance_m3_per_s_pa"]
+I_VB = _K["valve.critical_pressure_ratio"]
+I_VTAU = _K["valve.switching_time_s"]
+I_EMAX = _K["valve.empirical_m_max_kg_per_s"]
+I_ES = _K["valve.empirical_s"]
+I_EF = _K["valve.empirical_f"]
+I_FPWM = _K["pwm.frequency_hz"]
+I_KP = _K["controller.kp"]
+I_KI = _K["controller.ki"]
+I_KD = _K["controller.kd"]
+I_ULIM = _K["controller.output_limit"]
+I_SP = _K["scenario.setpoint"]
+I_TSTEP = _K["scenario.step_time_s"]
+I_NOISE = _K["sensor.noise_std"]
+I_QUANT = _K["sensor.quantisation"]
+_N = len(KERNEL_INDEX)
+#: Derived per-lane rows appended after the kernel fields (see pamtune.sim.pack).
+DERIVED = ["M", "r", "k", "q_s", "c_q", "g", "q_ref", "scale", "q0", "m0", "cap"]
+I_M, I_RQ, I_KQ, I_QS, I_CQ, I_G, I_QREF, I_SCALE, I_Q0, I_M0, I_CAP = range(_N, _N + len(DERIVED))
+N_PARAMS = _N + len(DERIVED)
+
+# ---- batch-wide options ------------------------------------------------------------------------
+OPT_NAMES = ["n_steps", "ctrl_every", "delay_samples", "record_every", "n_record", "method", "law",
+             "anti_windup", "d_on_meas", "correction", "stop_on_cross", "cap_metric"]
+(OPT_N_STEPS, OPT_CTRL_EVERY, OPT_DELAY, OPT_REC_EVERY, OPT_N_REC, OPT_METHOD, OPT_LAW, OPT_AW,
+ OPT_DMEAS, OPT_CORR, OPT_STOP_CROSS, OPT_CAP_METRIC) = range(len(OPT_NAMES))
+METHOD_EULER = 0
+METHOD_RK4 = 1
+
+# ---- lane state rows ---------------------------------------------------------------------------
+STATE_NAMES = ["q", "qd", "m", "pwm_q_fill", "pwm_on_fill", "pwm_q_exh", "pwm_on_exh", "a_fill", "a_exh",
+               "duty_fill", "duty_exh", "u", "integ", "e_prev", "y_prev", "y_meas", "first",
+               "iae", "itae", "ise", "t98", "t10", "t90", "t_last", "t_settle", "os", "peak", "t_peak",
+               "p_max", "status", "active", "tension", "p_gauge", "t_end", "y0", "step_size", "direction",
+               "buf_pos"]
+(S_Q, S_QD, S_M, S_PQF, S_PONF, S_PQE, S_PONE, S_AF, S_AE, S_DF, S_DE, S_U, S_INTEG, S_EPREV,
+ S_YPREV, S_YMEAS, S_FIRST, S_IAE, S_ITAE, S_ISE, S_T98, S_T10, S_T90, S_TLAST, S_TSET, S_OS,
+ S_PEAK, S_TPEAK, S_PMAX, S_STATUS, S_ACTIVE, S_TENSION, S_PG, S_TEND, S_Y0, S_STEP, S_DIR,
+ S_BUFPOS) = range(N_PARAMS, N_PARAMS + len(STATE_NAMES))
+N_STATE = len(STATE_NAMES)
+#: Rows of the work matrix W: parameters, then states.
+N_ROWS = N_PARAMS + N_STATE
+
+# ---- outputs -----------------------------------------------------------------------------------
+OUT_FIELDS = ["iae", "itae", "ise", "t98", "overshoot", "t_last_over", "final_y", "peak_y", "t_peak",
+              "t10", "t90", "t_settle", "t_end", "status", "y0", "max_pressure_pa"]
+(O_IAE, O_ITAE, O_ISE, O_T98, O_OS, O_TLAST, O_FINAL, O_PEAK, O_TPEAK, O_T10, O_T90, O_TSET,
+ O_TEND, O_STATUS, O_Y0, O_PMAX) = range(len(OUT_FIELDS))
+#: Status codes per instance.
+STATUS_OK, STATUS_CROSSED, STATUS_CAPPED, STATUS_DIVERGED, STATUS_GEOMETRY = 0, 1, 2, 3, 4
+STATUS_NAMES = {0: "ok", 1: "stopped at set-point crossing", 2: "stopped: objective above cap",
+                3: "diverged (non-finite state)", 4: "muscle length left (0, L)"}
+
+REC_SIGNALS = ["t", "setpoint", "y_measured", "y", "y_dot", "pressure_gauge_pa", "u", "fill_valve",
+               "exhaust_valve", "tension_n"]
+N_SIGNALS = len(REC_SIGNALS)
+
+
+@physics
+def splitmix(state):
+    """splitmix64 step: returns (new_state, uniform in (0, 1))."""
+    mask = np.uint64(0xFFFFFFFFFFFFFFFF)
+    state = (state + np.uint64(0x9E3779B97F4A7C15)) & mask
+    z = state
+    z = ((z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)) & mask
+    z = ((z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)) & mask
+    z = z ^ (z >> np.uint64(31))
+    u = (float(z >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+    return state, u
+
+
+@physics
+def derivatives(q, qd, m, a_fill, a_exh, W, i, law):
+    """Right-hand side of lane ``i``: (q'', m', tension [N], gauge pressure [Pa])."""
+    L = W[I_THREAD, i]
+    n = W[I_TURNS, i]
+    rq = W[I_RQ, i]
+    l = muscle_length(q, W[I_L_INIT, i], rq, W[I_QREF, i])
+    V = volume(l, L, n)
+    P = pressure(m, V, W[I_R, i], W[I_T, i])
+    patm = W[I_PATM, i]
+    T = tension(P - patm, l, -rq * qd, L, n, W[I_L_REST, i], W[I_KB, i], W[I_C, i])
+    qdd = acceleration(T, q, qd, W[I_M, i], rq, W[I_KQ, i], W[I_QS, i], W[I_CQ, i], W[I_G, i])
+    psup_g = W[I_PSUP, i]
+    dp_ref = psup_g if psup_g > 0.0 else 1.0
+    C = W[I_VC, i]
+    b = W[I_VB, i]
+    Tg = W[I_T, i]
+    mdot_in = flow(law, patm + psup_g, P, C, b, Tg, W[I_EMAX, i], W[I_ES, i], W[I_EF, i], dp_ref)
+    mdot_out = flow(law, P, patm, C, b, Tg, W[I_EMAX, i], W[I_ES, i], W[I_EF, i], dp_ref)
+    return qdd, a_fill * mdot_in - a_exh * mdot_out, T, P - patm
+
+
+#: Lanes per block. A compile-time constant: with it LLVM can prove that the rows of the work
+#: matrix do not overlap and vectorise the lane loops (AVX2/AVX-512: 4-8 lanes per instruction).
+BLOCK = 64
+
+
+@physics
+def lane_init(W, R, buf, i, seed):
+    """Initial state of lane ``i`` (at rest at its initial coordinate and gas mass)."""
+    for v in range(N_PARAMS, N_ROWS):
+        W[v, i] = 0.0
+    q0 = W[I_Q0, i]
+    y0 = q0 * W[I_SCALE, i]
+    W[S_Q, i] = q0
+    W[S_M, i] = W[I_M0, i]
+    W[S_Y0, i] = y0
+    W[S_YMEAS, i] = y0
+    W[S_PEAK, i] = y0
+    step = abs(W[I_SP, i] - y0)
+    W[S_STEP, i] = step if step > 0.0 else 1.0
+    W[S_DIR, i] = 1.0 if W[I_SP, i] >= y0 else -1.0
+    W[S_FIRST, i] = 1.0
+    W[S_ACTIVE, i] = 1.0
+    W[S_T98, i] = -1.0
+    W[S_T10, i] = -1.0
+    W[S_T90, i] = -1.0
+    W[S_TLAST, i] = -1.0
+    W[S_OS, i] = -1e300
+    for j in range(buf.shape[0]):
+        buf[j, i] = y0
+    R[i] = seed
+
+
+@physics
+def lane_noise(R, W, i):
+    """A Gaussian sample of lane ``i``'s sensor noise (Box-Muller on its splitmix64 stream)."""
+    r, u1 = splitmix(R[i])
+    r, u2 = splitmix(r)
+    R[i] = r
+    return W[I_NOISE, i] * math.sqrt(-2.0 * math.log(u1)) * math.cos(6.283185307179586 * u2)
+
+
+@physics
+def lane_controller(W, buf, i, t, Ts, pos, noise, first, anti_windup, d_on_meas, corr):
+    """Sensor sample and PID update of lane ``i`` at time ``t``.
+
+    ``pos`` is the ring-buffer slot written now (the buffer holds ``delay + 1`` samples, so the
+    slot after it holds the sample of ``delay`` controller periods ago); ``noise`` is this
+    sample's noise value; ``first`` is true at the first sample.
+    """
+    y0 = W[S_Y0, i]
+    sp = W[I_SP, i] if t >= W[I_TSTEP, i] else y0
+    nbuf = buf.shape[0]
+    buf[pos, i] = W[S_Q, i] * W[I_SCALE, i]
+    old = pos + 1
+    if old >= nbuf:
+        old = 0
+    y = buf[old, i] + noise
+    quant = W[I_QUANT, i]
+    yq = quant * math.floor(y / quant + 0.5)
+    y = yq if quant > 0.0 else y
+    e = sp - y
+    u, integ = pid_update(e, y, W[S_EPREV, i], W[S_YPREV, i], W[S_INTEG, i], Ts, W[I_KP, i], W[I_KI, i],
+                          W[I_KD, i], W[I_ULIM, i], anti_windup, d_on_meas, first, corr)
+    W[S_INTEG, i] = integ
+    W[S_EPREV, i] = e
+    W[S_YPREV, i] = y
+    W[S_YMEAS, i] = y
+    W[S_U, i] = u
+    W[S_DF, i] = u if u > 0.0 else 0.0
+    W[S_DE, i] = -u if u < 0.0 else 0.0
+
+
+@physics
+def lane_plant(W, i, t, dt, method, law, stop_cross, cap_metric):
+    """Advance lane ``i`` from ``t`` to ``t + dt``: PWM, valves, plant, health, objectives.
+
+    Written without early exits (every store unconditional, conditions as selects) so that the
+    compiled lane loop vectorises. A lane that has stopped keeps integrating, but its results
+    are frozen.
+    """
+    f_pwm = W[I_FPWM, i]
+    tau_v = W[I_VTAU, i]
+    qf, onf = pwm_step(W[S_PQF, i], W[S_PONF, i], W[S_DF, i], f_pwm, dt)
+    qe, one = pwm_step(W[S_PQE, i], W[S_PONE, i], W[S_DE, i], f_pwm, dt)
+    W[S_PQF, i] = qf
+    W[S_PONF, i] = onf
+    W[S_PQE, i] = qe
+    W[S_PONE, i] = one
+    af = valve_opening_step(W[S_AF, i], onf, tau_v, dt)
+    ae = valve_opening_step(W[S_AE, i], one, tau_v, dt)
+    W[S_AF, i] = af
+    W[S_AE, i] = ae
+    q = W[S_Q, i]
+    qd = W[S_QD, i]
+    m = W[S_M, i]
+    if method == METHOD_RK4:
+        k1a, k1m, Tn, pg = derivatives(q, qd, m, af, ae, W, i, law)
+        k1q = qd
+        k2q = qd + 0.5 * dt * k1a
+        k2a, k2m, _t2, _p2 = derivatives(q + 0.5 * dt * k1q, k2q, m + 0.5 * dt * k1m, af, ae, W, i, law)
+        k3q = qd + 0.5 * dt * k2a
+        k3a, k3m, _t3, _p3 = derivatives(q + 0.5 * dt * k2q, k3q, m + 0.5 * dt * k2m, af, ae, W, i, law)
+        k4q = qd + dt * k3a
+        k4a, k4m, _t4, _p4 = derivatives(q + dt * k3q, k4q, m + dt * k3m, af, ae, W, i, law)
+        q = q + dt / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
+        qd = qd + dt / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
+        m = m + dt / 6.0 * (k1m + 2.0 * k2m + 2.0 * k3m + k4m)
+    else:
+        # semi-implicit (symplectic) Euler: velocity first, then position with the new velocity
+        qdd, mdot, Tn, pg = derivatives(q, qd, m, af, ae, W, i, law)
+        qd = qd + qdd * dt
+        q = q + qd * dt
+        m = m + mdot * dt
+    W[S_Q, i] = q
+    W[S_QD, i] = qd
+    W[S_M, i] = m
+    active = W[S_ACTIVE, i] > 0.5
+    t_new = t + dt
+    # ---- health
+    L = W[I_THREAD, i]
+    l = muscle_length(q, W[I_L_INIT, i], W[I_RQ, i], W[I_QREF, i])
+    finite = math.isfinite(q) and math.isfinite(qd) and math.isfinite(m)
+    inside = l > 1e-3 * L and l < L and m > 0.0
+    ok = active and finite and inside
+    status = W[S_STATUS, i]
+    status = STATUS_DIVERGED if (active and not finite) else status
+    status = STATUS_GEOMETRY if (active and finite and not inside) else status
+    W[S_TENSION, i] = Tn if ok else W[S_TENSION, i]
+    W[S_PG, i] = pg if ok else W[S_PG, i]
+    W[S_TEND, i] = t_new if ok else W[S_TEND, i]
+    # ---- objectives on the true output
+    y0 = W[S_Y0, i]
+    sp_final = W[I_SP, i]
+    t_step = W[I_TSTEP, i]
+    sp = sp_final if t >= t_step else y0
+    y = q * W[I_SCALE, i]
+    err = sp - y
+    aerr = abs(err)
+    iae = W[S_IAE, i] + aerr * dt
+    itae = W[S_ITAE, i] + t_new * aerr * dt
+    ise = W[S_ISE, i] + err * err * dt
+    W[S_IAE, i] = iae if ok else W[S_IAE, i]
+    W[S_ITAE, i] = itae if ok else W[S_ITAE, i]
+    W[S_ISE, i] = ise if ok else W[S_ISE, i]
+    W[S_PMAX, i] = pg if (ok and pg > W[S_PMAX, i]) else W[S_PMAX, i]
+    stepped = ok and t_new >= t_step
+    tr = t_new - t_step
+    direction = W[S_DIR, i]
+    prog = direction * (y - y0) / W[S_STEP, i]
+    W[S_T10, i] = tr if (stepped and prog >= 0.1 and W[S_T10, i] < 0.0) else W[S_T10, i]
+    W[S_T90, i] = tr if (stepped and prog >= 0.9 and W[S_T90, i] < 0.0) else W[S_T90, i]
+    W[S_T98, i] = tr if (stepped and prog >= 0.98 and W[S_T98, i] < 0.0) else W[S_T98, i]
+    over = direction * (y - sp_final)
+    W[S_OS, i] = over if (stepped and over > W[S_OS, i]) else W[S_OS, i]
+    higher = stepped and direction * (y - W[S_PEAK, i]) > 0.0
+    W[S_PEAK, i] = y if higher else W[S_PEAK, i]
+    W[S_TPEAK, i] = tr if higher else W[S_TPEAK, i]
+    W[S_TSET, i] = tr if (stepped and abs(y - sp_final) > 0.02 * W[S_STEP, i]) else W[S_TSET, i]
+    crossed = stepped and over > 0.0
+    W[S_TLAST, i] = tr if crossed else W[S_TLAST, i]
+    status = STATUS_CROSSED if (crossed and stop_cross) else status
+    val = iae if cap_metric == 0 else (itae if cap_metric == 1 else ise)
+    status = STATUS_CAPPED if (ok and cap_metric >= 0 and val > W[I_CAP, i]) else status
+    W[S_STATUS, i] = status
+    W[S_ACTIVE, i] = 1.0 if (ok and status == STATUS_OK) else 0.0
+
+
+@physics
+def lane_record(W, i, t, rec, k):
+    """Write lane ``i``'s signals at time ``t`` into row ``k`` of its trajectory."""
+    y0 = W[S_Y0, i]
+    rec[i, k, 0] = t
+    rec[i, k, 1] = W[I_SP, i] if t - 1e-12 >= W[I_TSTEP, i] else y0
+    rec[i, k, 2] = W[S_YMEAS, i]
+    rec[i, k, 3] = W[S_Q, i] * W[I_SCALE, i]
+    rec[i, k, 4] = W[S_QD, i] * W[I_SCALE, i]
+    rec[i, k, 5] = W[S_PG, i]
+    rec[i, k, 6] = W[S_U, i]
+    rec[i, k, 7] = W[S_AF, i]
+    rec[i, k, 8] = W[S_AE, i]
+    rec[i, k, 9] = W[S_TENSION, i]
+
+
+@physics
+def lane_finish(W, i, out):
+    """Copy lane ``i``'s accumulated results into ``out[i]`` (NaN where an event never happened)."""
+    status = W[S_STATUS, i]
+    bad = status == STATUS_DIVERGED or status == STATUS_GEOMETRY
+    out[i, O_IAE] = math.inf if bad else W[S_IAE, i]
+    out[i, O_ITAE] = math.inf if bad else W[S_ITAE, i]
+    out[i, O_ISE] = math.inf if bad else W[S_ISE, i]
+    out[i, O_T98] = W[S_T98, i] if W[S_T98, i] >= 0.0 else math.nan
+    out[i, O_OS] = W[S_OS, i] if W[S_OS, i] > 0.0 else 0.0
+    out[i, O_TLAST] = W[S_TLAST, i] if W[S_TLAST, i] >= 0.0 else math.nan
+    out[i, O_FINAL] = W[S_Q, i] * W[I_SCALE, i]
+    out[i, O_PEAK] = W[S_PEAK, i]
+    out[i, O_TPEAK] = W[S_TPEAK, i]
+    out[i, O_T10] = W[S_T10, i] if W[S_T10, i] >= 0.0 else math.nan
+    out[i, O_T90] = W[S_T90, i] if W[S_T90, i] >= 0.0 else math.nan
+    out[i, O_TSET] = W[S_TSET, i]
+    out[i, O_TEND] = W[S_TEND, i]
+    out[i, O_STATUS] = status
+    out[i, O_Y0] = W[S_Y0, i]
+    out[i, O_PMAX] = W[S_PMAX, i]
+
+
+@physics
+def run_block(P, opts, dt, seeds, out, rec, method, law, corr):
+    """Simulate the lanes of one block to the end or their early stop.
+
+    ``P`` has exactly :data:`BLOCK` rows, one per lane (the caller pads the last block); ``method``,
+    ``law`` and ``corr`` are passed separately so the compiled backend can specialise on them.
+    """
+    n_steps = opts[OPT_N_STEPS]
+    ctrl_every = opts[OPT_CTRL_EVERY]
+    rec_every = opts[OPT_REC_EVERY]
+    n_rec = opts[OPT_N_REC]
+    anti_windup = opts[OPT_AW] != 0
+    d_on_meas = opts[OPT_DMEAS] != 0
+    stop_cross = opts[OPT_STOP_CROSS] != 0
+    cap_metric = opts[OPT_CAP_METRIC]
+    nbuf = opts[OPT_DELAY] + 1
+    Ts = ctrl_every * dt
+    # parameters and states in one matrix of constant shape: the compiler can then prove that
+    # its rows never overlap, and vectorise the lane loops without run-time alias checks
+    W = np.empty((N_ROWS, BLOCK))
+    for i in range(BLOCK):
+        for j in range(N_PARAMS):
+            W[j, i] = P[i, j]
+    R = np.empty(BLOCK, dtype=np.uint64)
+    noise = np.zeros(BLOCK)
+    buf = np.empty((nbuf, BLOCK))
+    any_noise = False
+    for i in range(BLOCK):
+        lane_init(W, R, buf, i, seeds[i])
+        if W[I_NOISE, i] > 0.0:
+            any_noise = True
+    k_rec = 0
+    pos = 0
+    for step in range(n_steps):
+        t = step * dt
+        if step % ctrl_every == 0:
+            if any_noise:
+                for i in range(BLOCK):
+                    noise[i] = lane_noise(R, W, i) if W[I_NOISE, i] > 0.0 else 0.0
+            first = step == 0
+            for i in range(BLOCK):
+                lane_controller(W, buf, i, t, Ts, pos, noise[i], first, anti_windup, d_on_meas, corr)
+            pos += 1
+            if pos >= nbuf:
+                pos = 0
+        for i in range(BLOCK):
+            lane_plant(W, i, t, dt, method, law, stop_cross, cap_metric)
+        if n_rec > 0 and step % rec_every == 0 and k_rec < n_rec:
+            for i in range(BLOCK):
+                lane_record(W, i, t + dt, rec, k_rec)
+            k_rec += 1
+        if step % 256 == 255:
+            alive = 0.0
+            for i in range(BLOCK):
+                alive += W[S_ACTIVE, i]
+            if alive == 0.0:
+                break
+    for k in range(k_rec, n_rec):
+        for i in range(BLOCK):
+            for s in range(N_SIGNALS):
+                rec[i, k, s] = math.nan
+    for i in range(BLOCK):
+        lane_finish(W, i, out)
