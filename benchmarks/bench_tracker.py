@@ -114,9 +114,10 @@ def bench_degraded(n_angles: int) -> list[dict]:
             if r.ok:
                 n_ok += 1
                 errs.append(r.angle_deg - f.angle_deg)
-        e = np.array(errs) if errs else np.array([math.nan])
+        e = np.array(errs)
         rows.append({"degradation": key, "level": val, "ok_fraction": n_ok / len(poses),
-                     "rms_deg": float(np.sqrt(np.mean(e ** 2))), "max_abs_deg": float(np.nanmax(np.abs(e))),
+                     "rms_deg": float(np.sqrt(np.mean(e ** 2))) if errs else math.nan,
+                     "max_abs_deg": float(np.abs(e).max()) if errs else math.nan,
                      "mean_confidence": float(np.mean(confs))})
     return rows
 
