@@ -181,7 +181,9 @@ def main() -> None:
         "labelling": bench_labelling(10 if a.quick else 60),
     }
     if a.json:
-        print(json.dumps(res, indent=2))
+        from pamtune.cli._common import print_json
+
+        print_json(res)  # strict JSON (NaN -> null)
         return
     print(f"## Tracker benchmark ({res['machine']['processor']}, OpenCV {cv2.__version__}, 1 thread)\n")
     print("### Speed, 1280x720 frame\n")
