@@ -202,8 +202,7 @@ def lane_controller(W, buf, i, t, Ts, pos, noise, first, anti_windup, d_on_meas,
         old = 0
     y = buf[old, i] + noise
     quant = W[I_QUANT, i]
-    yq = quant * math.floor(y / quant + 0.5)
-    y = yq if quant > 0.0 else y
+    y = quant * math.floor(y / quant + 0.5) if quant > 0.0 else y
     e = sp - y
     u, integ = pid_update(e, y, W[S_EPREV, i], W[S_YPREV, i], W[S_INTEG, i], Ts, W[I_KP, i], W[I_KI, i],
                           W[I_KD, i], W[I_ULIM, i], anti_windup, d_on_meas, first, corr)

@@ -1,0 +1,215 @@
+"""Objectives (thesis 6.8.1.1) and step-response metrics.
+
+Every objective maps the simulator's per-instance metrics (arrays, see
+:data:`pamtune.sim.kernel.OUT_FIELDS`) to one cost per instance, lower is better:
+
+``iae``, ``itae``, ``ise``
+    Integral criteria accumulated online during the simulation (eq. 6.19, 6.20; ISE = integral of
+    e^2). They only grow, so the simulator may stop an instance early once its value exceeds a
+    cap (``cap_metric``) without changing which instance is better.
+``direct``
+    The direct penalisation of eq. 6.15-6.18 exactly as printed (the factors 350 and 600 and the
+    time units mixed with position units are the thesis's), see :func:`direct_penalty`.
+``rise_time``, ``settling_time``, ``overshoot``, ``steady_state_error``
+    Step-response metrics (:func:`step_info` names them as python-control does).
+
+A user objective is a Python callable: ``objective(metrics: dict[str, ndarray]) -> ndarray`` on
+the metric arrays, or, with ``needs_trajectory=True``, ``objective(t, y, setpoint) -> float`` on
+each recorded trajectory (see :class:`Objective`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+import numpy as np
+
+from ..errors import ConfigError
+
+#: Penalty factors of eq. 6.17 and 6.18.
+OVERSHOOT_FACTOR = 350.0
+RAISE_ONLY_FACTOR = 600.0
+
+DIRECT_UNDER, DIRECT_RISE, DIRECT_OVERSHOOT, DIRECT_RAISE_ONLY = 0, 1, 2, 3
+DIRECT_CATEGORIES = {0: "under 98 %", 1: "0 -> 98 % rise", 2: "overshoot", 3: "raise only"}
+
+
+def direct_category(t98, overshoot, final_y, setpoint, y0):
+    """Category of each response for the direct penalisation (fig. 38).
+
+    * under 98 %: never reached 98 % of the step;
+    * 0 -> 98 %: reached 98 % and never passed the set-point;
+    * overshoot: passed the set-point and is back at or below it at ``t_s``;
+    * raise only: passed the set-point and is still beyond it at ``t_s``.
+
+    The thesis does not say how "overshoot" and "raise only" are told apart; pamtune uses the
+    position at the end of the simulation, which is what eq. 6.18 penalises.
+    """
+    t98, overshoot, final_y = map(np.asarray, (t98, overshoot, final_y))
+    direction = np.where(np.asarray(setpoint) >= np.asarray(y0), 1.0, -1.0)
+    beyond_end = direction * (final_y - setpoint) > 0
+    cat = np.where(np.isnan(t98), DIRECT_UNDER, DIRECT_RISE)
+    cat = np.where(overshoot > 0, np.where(beyond_end, DIRECT_RAISE_ONLY, DIRECT_OVERSHOOT), cat)
+    return cat.astype(int)
+
+
+def direct_penalty(t98, overshoot, t_last, final_y, setpoint, y0, t_s):
+    """Direct penalisation score, eq. 6.15-6.18.
+
+    Parameters
+    ----------
+    t98 : array
+        0 -> 98 % rise time [s] (NaN if never reached).
+    overshoot : array
+        Largest excursion beyond the set-point, in the output's units (0 if none).
+    t_last : array
+        Time of the last instant beyond the set-point [s].
+    final_y : array
+        Output at ``t_s``.
+    setpoint, y0 : float or array
+        Set-point and initial output.
+    t_s : float
+        Simulated time [s].
+
+    Returns
+    -------
+    ndarray
+        ``t_s + d`` (under, eq 6.15, ``d = sp - z(t_s)``), ``t_raise`` (eq 6.16),
+        ``t_s + 350 os + t_last`` (eq 6.17) or ``t_s + 600 (z(t_s) - sp)`` (eq 6.18), with distances
+        taken in the direction of the step.
+    """
+    cat = direct_category(t98, overshoot, final_y, setpoint, y0)
+    direction = np.where(np.asarray(setpoint) >= np.asarray(y0), 1.0, -1.0)
+    d = direction * (np.asarray(setpoint) - np.asarray(final_y))
+    t_last = np.nan_to_num(np.asarray(t_last, dtype=float), nan=0.0)
+    return np.select(
+        [cat == DIRECT_UNDER, cat == DIRECT_RISE, cat == DIRECT_OVERSHOOT],
+        [t_s + d, np.nan_to_num(np.asarray(t98, dtype=float)), t_s + OVERSHOOT_FACTOR * np.asarray(overshoot) + t_last],
+        t_s + RAISE_ONLY_FACTOR * (-d),
+    )
+
+
+@dataclass(frozen=True)
+class Objective:
+    """A named objective.
+
+    Attributes
+    ----------
+    name : str
+    fn : callable
+        ``fn(metrics) -> ndarray`` (``metrics`` maps names to per-instance arrays; it also has
+        ``setpoint`` and ``t_s``), or ``fn(t, y, setpoint) -> float`` when ``needs_trajectory``.
+    cap_metric : str or None
+        Integral the simulator may cap for early termination (only for objectives that are that
+        integral, monotone in time).
+    needs_trajectory : bool
+    unit : str
+    """
+
+    name: str
+    fn: Callable
+    cap_metric: str | None = None
+    needs_trajectory: bool = False
+    unit: str = ""
+    doc: str = ""
+
+    def __call__(self, metrics: Mapping[str, np.ndarray], trajectories=None) -> np.ndarray:
+        if self.needs_trajectory:
+            if trajectories is None:
+                raise ConfigError("objective", self.name, "a simulation run with trajectories (record=True)")
+            t, y, sp = trajectories
+            return np.array([self.fn(t[i], y[i], sp[i]) for i in range(len(y))], dtype=float)
+        return np.asarray(self.fn(metrics), dtype=float)
+
+
+def _direct(m):
+    return direct_penalty(m["t98"], m["overshoot"], m["t_last_over"], m["final_y"], m["setpoint"], m["y0"], m["t_s"])
+
+
+def _bad_to_inf(m, v):
+    v = np.asarray(v, dtype=float)
+    return np.where(np.isfinite(m["iae"]), v, np.inf)
+
+
+OBJECTIVES: dict[str, Objective] = {
+    "iae": Objective("iae", lambda m: m["iae"], "iae", unit="unit s", doc="integral of |e| dt (eq 6.19)"),
+    "itae": Objective("itae", lambda m: m["itae"], "itae", unit="unit s^2", doc="integral of t |e| dt (eq 6.20)"),
+    "ise": Objective("ise", lambda m: m["ise"], "ise", unit="unit^2 s", doc="integral of e^2 dt"),
+    "direct": Objective("direct", lambda m: _bad_to_inf(m, _direct(m)), unit="s (mixed)",
+                        doc="direct penalisation, eq 6.15-6.18"),
+    "rise_time": Objective("rise_time", lambda m: _bad_to_inf(m, np.nan_to_num(m["t90"] - m["t10"], nan=np.inf)),
+                           unit="s", doc="10 -> 90 % rise time (inf if never reached)"),
+    "settling_time": Objective("settling_time", lambda m: _bad_to_inf(m, m["t_settle"]), unit="s",
+                               doc="last time outside the 2 % band"),
+    "overshoot": Objective("overshoot", lambda m: _bad_to_inf(m, m["overshoot_pct"]), unit="%",
+                           doc="peak overshoot in % of the step"),
+    "steady_state_error": Objective("steady_state_error", lambda m: _bad_to_inf(m, np.abs(m["setpoint"] - m["final_y"])),
+                                    unit="unit", doc="|sp - y(t_s)|"),
+}
+
+
+def available() -> list[str]:
+    """Names of the built-in objectives."""
+    return list(OBJECTIVES)
+
+
+def get(objective: str | Objective | Callable, needs_trajectory: bool = False) -> Objective:
+    """Return an :class:`Objective` for a name, an Objective, or a user callable."""
+    if isinstance(objective, Objective):
+        return objective
+    if callable(objective):
+        return Objective(getattr(objective, "__name__", "user"), objective, None, needs_trajectory)
+    if objective not in OBJECTIVES:
+        raise ConfigError("objective", objective, "one of " + ", ".join(OBJECTIVES) + ", or a Python callable")
+    return OBJECTIVES[objective]
+
+
+def step_info(t, y, setpoint, y0=None, settling_band: float = 0.02) -> dict[str, float]:
+    """Step-response metrics of one trajectory, with python-control's names.
+
+    Parameters
+    ----------
+    t, y : array
+        Time [s] and output after the step (the step at ``t[0]`` or earlier).
+    setpoint : float
+        Final set-point (the reference, not the final value: pamtune measures tracking).
+    y0 : float, optional
+        Initial output (default ``y[0]``).
+    settling_band : float
+        Settling band as a fraction of the step.
+
+    Returns
+    -------
+    dict
+        ``RiseTime`` (10 -> 90 %), ``SettlingTime``, ``Overshoot`` [%], ``Undershoot`` [%],
+        ``Peak``, ``PeakTime``, ``SteadyStateValue``, ``SteadyStateError``.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    y0 = float(y[0]) if y0 is None else float(y0)
+    step = setpoint - y0
+    if step == 0:
+        raise ConfigError("setpoint", setpoint, "a set-point different from the initial output")
+    prog = (y - y0) / step
+    t0 = t[0]
+
+    def first(mask):
+        idx = np.flatnonzero(mask)
+        return float(t[idx[0]] - t0) if idx.size else float("nan")
+
+    outside = np.flatnonzero(np.abs(y - setpoint) > settling_band * abs(step))
+    settling = float(t[outside[-1]] - t0) if outside.size else 0.0
+    ipk = int(np.argmax(prog))
+    return {
+        "RiseTime": first(prog >= 0.9) - first(prog >= 0.1),
+        "SettlingTime": settling,
+        "Overshoot": max(0.0, float(prog.max() - 1.0) * 100.0),
+        "Undershoot": max(0.0, float(-prog.min()) * 100.0),
+        "Peak": float(y[ipk]),
+        "PeakTime": float(t[ipk] - t0),
+        "SteadyStateValue": float(y[-1]),
+        "SteadyStateError": float(setpoint - y[-1]),
+    }
+
+
+__all__ = ["Objective", "OBJECTIVES", "available", "get", "direct_penalty", "direct_category", "step_info"]

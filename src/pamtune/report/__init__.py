@@ -1,0 +1,1 @@
+"""Reports and plots (matplotlib, Agg backend: works without a display)."""
