@@ -268,6 +268,7 @@ class PyCMA(Optimizer):
                 warnings.simplefilter("ignore")
                 self._es = cma.CMAEvolutionStrategy(np.full(self.dim, 0.5), float(self.options["sigma0"]), opts)
             self._nh = (cma.NoiseHandler(self.dim, maxevals=[1, 1, int(self.options["max_reevals"])],
+                                         reevals=2 + self._es.popsize // 20,
                                          epsilon=0, parallel=True) if self.noisy else None)
             self._np_state = np.random.get_state()
         finally:
@@ -336,12 +337,13 @@ class PyCMA(Optimizer):
         self._finish_noisy_generation()
 
     def _finish_noisy_generation(self) -> None:
-        order = iter(self._idx)
-        vals = self._vals
+        vals, X = self._vals, self._X
 
         def recorded(xs: list[Any], *args: Any) -> list[float]:
-            i = next(order)
-            return list(vals[i])[: len(xs)]
+            # the handler re-evaluates [X_i] * evals: answer with the recorded repeats of X_i
+            i = next(j for j in vals if np.array_equal(np.asarray(xs[0], dtype=float), X[j]))
+            v = list(vals[i])
+            return (v * (len(xs) // max(len(v), 1) + 1))[: len(xs)]
 
         self._with_state(self._es.tell, self._X, self._fit)
         factor = self._with_state(self._nh, self._X, self._fit, recorded, self._es.ask)

@@ -171,7 +171,37 @@ def fit_local_quadratic(U: np.ndarray, y: np.ndarray, centre: np.ndarray,
     G = A.T @ A
     G[np.diag_indices(p)] += ridge * np.trace(G) / p
     try:
-        coef = np.linalg.solve(G, A.T @ b)
+        Ginv = np.linalg.inv(G)
     except np.linalg.LinAlgError:
         return None
-    return LocalQuadratic(coef, np.asarray(centre, dtype=float))
+    coef = Ginv @ (A.T @ b)
+    model = LocalQuadratic(coef, np.asarray(centre, dtype=float))
+    # leave-one-out residuals of the weighted fit (hat-matrix identity)
+    h = w * np.einsum("ij,jk,ik->i", F, Ginv, F)
+    model.loo = (y - F @ coef) / np.maximum(1.0 - h, 1e-6)
+    return model
+
+
+def fit_local_quadratic_cv(U: np.ndarray, y: np.ndarray, centre: np.ndarray,
+                           bandwidths: "np.ndarray | list[float]", lo: np.ndarray,
+                           hi: np.ndarray) -> LocalQuadratic | None:
+    """Local quadratic with the bandwidth chosen by leave-one-out cross-validation.
+
+    Each bandwidth's model is scored by its mean squared leave-one-out residual over the points
+    inside the window ``[lo, hi]`` (all points if fewer than 5 lie inside), so every candidate is
+    judged on the same points; the best-scoring model is returned.
+    """
+    U = np.asarray(U, dtype=float)
+    inwin = np.all((U >= lo - 1e-12) & (U <= hi + 1e-12), axis=1)
+    sel = inwin if inwin.sum() >= 5 else np.ones(U.shape[0], dtype=bool)
+    best, best_s = None, np.inf
+    for bw in bandwidths:
+        m = fit_local_quadratic(U, y, centre, float(bw))
+        if m is None:
+            continue
+        s = float(np.mean(m.loo[sel] ** 2))
+        if s < best_s:
+            best, best_s = m, s
+    if best is not None:
+        best.cv_score = best_s
+    return best

@@ -6,7 +6,9 @@ from typing import Any
 import numpy as np
 
 from .base import Optimizer, OptionSpec, one_of, pos_int, positive, unit_open, as_finite_worst
-from .recommend import fit_local_quadratic
+from .recommend import fit_local_quadratic, fit_local_quadratic_cv
+
+AUTO_BANDWIDTHS = (0.35, 0.5, 0.7, 1.0, 1.5)
 
 _TINY = 1e-12
 
@@ -214,7 +216,8 @@ class SWOA(_SwoaBase):
                               "'rank' | 'softmin' | 'greedy'", ""),
         "tau": OptionSpec(1.0, positive, "a number > 0", "chooser temperature"),
         "smooth": OptionSpec(True, one_of(True, False), "True | False", "local quadratic smoothing"),
-        "bandwidth": OptionSpec(0.5, positive, "a number > 0", "kernel sd / window width"),
+        "bandwidth": OptionSpec(0.5, lambda v: v == "auto" or positive(v), "'auto' or a number > 0",
+                                "kernel sd / window width ('auto': leave-one-out CV)"),
         "min_window": OptionSpec(1e-6, positive, "a number > 0", "stop below this width"),
         "recommend": OptionSpec("auto", one_of("auto", "argmin-observed", "window-centre", "model-min"),
                                 "auto | argmin-observed | window-centre | model-min", ""),
@@ -241,12 +244,18 @@ class SWOA(_SwoaBase):
         lo = np.clip(self.centre - w / 2, 0.0, 1.0 - w)
         return lo, lo + w
 
-    def _model(self) -> Any:
+    def _model(self, lo: np.ndarray | None = None, hi: np.ndarray | None = None) -> Any:
+        """Local quadratic model around the window centre (None if not enough points)."""
         if not self.options["smooth"]:
             return None
         U, y = self.archive
-        bw = float(self.options["bandwidth"]) * float(np.max(self.eps))
-        return fit_local_quadratic(U, y, self.centre, bw)
+        if lo is None:
+            lo, hi = self._wlo, self._whi
+        scale = float(np.max(self.eps))
+        bw = self.options["bandwidth"]
+        if bw == "auto":
+            return fit_local_quadratic_cv(U, y, self.centre, [b * scale for b in AUTO_BANDWIDTHS], lo, hi)
+        return fit_local_quadratic(U, y, self.centre, float(bw) * scale)
 
     def _choose(self, S: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         model = self._model()
@@ -291,10 +300,8 @@ class SWOA(_SwoaBase):
         if rule == "argmin-observed":
             return self._argmin_observed()
         if rule == "model-min":
-            U, y = self.archive
             lo, hi = self.window_bounds()
-            bw = float(self.options["bandwidth"]) * float(np.max(self.eps))
-            model = fit_local_quadratic(U, y, self.centre, bw)
+            model = self._model(lo, hi)
             if model is not None:
                 m = model.minimiser(lo, hi)
                 if m is not None:

@@ -1,0 +1,114 @@
+"""``pamtune benchmark``: benchmarks with their own sub-commands.
+
+``pamtune benchmark noisy`` runs the thesis's noisy benchmark (Tables 4-5: J1, J2) for pamtune's
+optimisers and the peer baselines, and reports the thesis's metric (minimum observed noisy value)
+next to the honest one (noise-free regret at the recommended point, 95 % CI over paired seeds).
+
+Adding a sub-benchmark: write ``_register_<name>(sub)`` that adds a parser with
+``set_defaults(func=...)`` and list it in :data:`SUB_BENCHMARKS`.
+"""
+from __future__ import annotations
+
+import argparse
+from typing import Any, Callable
+
+from ..errors import ConfigError
+from ._common import add_json_flag, print_json
+
+
+def _int_list(text: str, field: str) -> list[int]:
+    try:
+        vals = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise ConfigError(field, text, "comma-separated integers >= 1") from None
+    if not vals or any(v < 1 for v in vals):
+        raise ConfigError(field, text, "comma-separated integers >= 1")
+    return vals
+
+
+def run_noisy(args: argparse.Namespace) -> int:
+    """Run ``pamtune benchmark noisy``."""
+    import json
+    import os
+    import sys
+
+    from ..optim import available
+    from ..optim.benchmark import markdown_table, plot_regret, run_benchmark, summarise
+
+    algs = [a.strip() for a in args.algorithms.split(",") if a.strip()] if args.algorithms else \
+        [a for a in available() if a != "optuna-gp" or _has_torch()]
+    budgets = _int_list(args.budgets, "--budgets")
+    problems = [p.strip() for p in args.problems.split(",") if p.strip()]
+    if args.seeds < 1:
+        raise ConfigError("--seeds", args.seeds, "an integer >= 1")
+    if args.slow_seeds < 1:
+        raise ConfigError("--slow-seeds", args.slow_seeds, "an integer >= 1")
+    if args.workers < 1:
+        raise ConfigError("--workers", args.workers, "an integer >= 1")
+    progress = (not args.json) and not args.no_progress and sys.stderr.isatty()
+    res = run_benchmark(algs, budgets, args.seeds, problems=problems, slow_seeds=args.slow_seeds,
+                        workers=args.workers, progress=progress or args.progress, batch=args.batch)
+    rows = summarise(res, reference=args.reference)
+    table = markdown_table(rows, reference=args.reference)
+    out: dict[str, Any] = {"config": res["config"], "true_minima": res["true_minima"],
+                           "summary": rows}
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        with open(os.path.join(args.out, "results.json"), "w") as fh:
+            json.dump({**out, "runs": res["runs"]}, fh, indent=1, default=float)
+        with open(os.path.join(args.out, "table.md"), "w") as fh:
+            fh.write(table + "\n")
+        out["plots"] = plot_regret(rows, args.out)
+        out["out"] = args.out
+    if args.json:
+        print_json(out)
+    else:
+        tm = res["true_minima"]
+        print("true minima (dense optimisation): " + ", ".join(
+            f"{k}* = {v['f']:.4f} (thesis {v['thesis_f']})" for k, v in tm.items()))
+        print(table)
+        if args.out:
+            print(f"wrote {args.out}/results.json, table.md and {len(out['plots'])} plot(s)")
+    return 0
+
+
+def _has_torch() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("torch") is not None
+
+
+def _register_noisy(sub: Any) -> None:
+    p = sub.add_parser("noisy", help="thesis Tables 4-5: J1/J2 with Gaussian noise, honest regret",
+                       description="Run the noisy J1/J2 benchmark (thesis eq. 7.8-7.9, box [-5, 5]) "
+                       "and report the minimum observed noisy value (thesis metric) and the "
+                       "noise-free regret at each algorithm's recommended point (95 %% CI).")
+    p.add_argument("--algorithms", default=None,
+                   help="comma-separated names (default: every available one)")
+    p.add_argument("--budgets", default="100,500", help="comma-separated evaluation budgets")
+    p.add_argument("--seeds", type=int, default=20, help="paired seeds per algorithm (default 20)")
+    p.add_argument("--slow-seeds", type=int, default=3,
+                   help="seeds for the slow BO peers skopt and optuna-gp (default 3)")
+    p.add_argument("--problems", default="J1,J2", help="comma-separated: J1, J2")
+    p.add_argument("--batch", type=int, default=1, help="points per ask (default 1)")
+    p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    p.add_argument("--reference", default="swoa", help="algorithm for the paired Δ column")
+    p.add_argument("--out", default=None, help="directory for results.json, table.md, PNG plots")
+    p.add_argument("--progress", action="store_true", help="force the progress bar")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_json_flag(p)
+    p.set_defaults(func=run_noisy)
+
+
+#: Sub-benchmarks: name -> registrar(sub_subparsers).
+SUB_BENCHMARKS: dict[str, Callable[[Any], None]] = {"noisy": _register_noisy}
+
+
+def register(subparsers: Any) -> None:
+    """Add ``benchmark`` and its sub-benchmarks to the ``pamtune`` parser."""
+    p = subparsers.add_parser("benchmark", help="benchmarks (noisy optimisers, ...)",
+                              description="Benchmarks; each has its own sub-command.")
+    sub = p.add_subparsers(dest="benchmark", metavar="BENCHMARK")
+    for reg in SUB_BENCHMARKS.values():
+        reg(sub)
+    p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
