@@ -83,11 +83,15 @@ class _SwoaBase(Optimizer):
         hi = self.centre + self.eps / 2
         return np.clip(lo, 0, 1), np.clip(hi, 0, 1)
 
+    def _first_window_samples(self) -> int:
+        return self.N
+
     def _open_window(self) -> None:
         lo, hi = self.window_bounds()
         self._wlo, self._whi = lo, hi
-        self._samples = list(lo + (hi - lo) * self.rng.random((self.N, self.dim)))
-        self._results: list[float | None] = [None] * self.N
+        n = self._first_window_samples() if self.iteration == 0 else self.N
+        self._samples = list(lo + (hi - lo) * self.rng.random((n, self.dim)))
+        self._results: list[float | None] = [None] * len(self._samples)
         self._cursor = 0
 
     def _ask(self, n: int) -> tuple[np.ndarray, list[Any]]:
@@ -212,6 +216,9 @@ class SWOA(_SwoaBase):
                          "None or a number / per-parameter sequence in (0, 1]", ""),
         "final_window": OptionSpec(0.1, unit_open, "a number in (0, 1)",
                                    "window width reached at the budget"),
+        "n_first": OptionSpec(None, lambda v: v is None or pos_int(v),
+                              "None (= max(n_samples, 2 p), p = (d+1)(d+2)/2) or an integer >= 1",
+                              "samples of the first window (the whole box)"),
         "chooser": OptionSpec("rank", one_of("rank", "softmin", "greedy"),
                               "'rank' | 'softmin' | 'greedy'", ""),
         "tau": OptionSpec(1.0, positive, "a number > 0", "chooser temperature"),
@@ -232,9 +239,17 @@ class SWOA(_SwoaBase):
             rule = "model-min" if self.noisy else "argmin-observed"
         self.recommendation_rule = rule
 
+    def _first_window_samples(self) -> int:
+        n = self.options["n_first"]
+        if n is None:
+            n = max(self.N, (self.dim + 1) * (self.dim + 2))
+        return int(n)
+
     def _default_xi(self) -> float:
         if self.budget:
-            K = max(1.0, self.budget / int(self.options["n_samples"]) - 1)
+            n_first = self.options["n_first"] or max(int(self.options["n_samples"]),
+                                                     (self.dim + 1) * (self.dim + 2))
+            K = max(1.0, (self.budget - n_first) / int(self.options["n_samples"]))
             return float(self.options["final_window"]) ** (1.0 / K)
         return 0.85
 
