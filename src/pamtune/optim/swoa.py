@@ -214,16 +214,16 @@ class SWOA(_SwoaBase):
         "xi": OptionSpec(None, lambda v: v is None or (np.all(np.asarray(v, float) > 0) and
                                                       np.all(np.asarray(v, float) <= 1)),
                          "None or a number / per-parameter sequence in (0, 1]", ""),
-        "final_window": OptionSpec(0.1, unit_open, "a number in (0, 1)",
+        "final_window": OptionSpec(0.2, unit_open, "a number in (0, 1)",
                                    "window width reached at the budget"),
         "n_first": OptionSpec(None, lambda v: v is None or pos_int(v),
-                              "None (= max(n_samples, 2 p), p = (d+1)(d+2)/2) or an integer >= 1",
+                              "None (= n_samples) or an integer >= 1",
                               "samples of the first window (the whole box)"),
         "chooser": OptionSpec("rank", one_of("rank", "softmin", "greedy"),
                               "'rank' | 'softmin' | 'greedy'", ""),
         "tau": OptionSpec(1.0, positive, "a number > 0", "chooser temperature"),
         "smooth": OptionSpec(True, one_of(True, False), "True | False", "local quadratic smoothing"),
-        "bandwidth": OptionSpec(0.5, lambda v: v == "auto" or positive(v), "'auto' or a number > 0",
+        "bandwidth": OptionSpec("auto", lambda v: v == "auto" or positive(v), "'auto' or a number > 0",
                                 "kernel sd / window width ('auto': leave-one-out CV)"),
         "min_window": OptionSpec(1e-6, positive, "a number > 0", "stop below this width"),
         "recommend": OptionSpec("auto", one_of("auto", "argmin-observed", "window-centre", "model-min"),
@@ -240,15 +240,11 @@ class SWOA(_SwoaBase):
         self.recommendation_rule = rule
 
     def _first_window_samples(self) -> int:
-        n = self.options["n_first"]
-        if n is None:
-            n = max(self.N, (self.dim + 1) * (self.dim + 2))
-        return int(n)
+        return int(self.options["n_first"] or self.N)
 
     def _default_xi(self) -> float:
         if self.budget:
-            n_first = self.options["n_first"] or max(int(self.options["n_samples"]),
-                                                     (self.dim + 1) * (self.dim + 2))
+            n_first = self.options["n_first"] or int(self.options["n_samples"])
             K = max(1.0, (self.budget - n_first) / int(self.options["n_samples"]))
             return float(self.options["final_window"]) ** (1.0 / K)
         return 0.85
