@@ -1,0 +1,414 @@
+"""Chunk evaluation and the sweep driver (in-process, Dask scheduler, dask-jobqueue cluster).
+
+The unit of work is a *chunk*: a rectangular block of the grid, simulated as one
+:func:`pamtune.simulate_batch` call (the numba backend spreads one batch over all local cores
+with threads, so one big batch per chunk is the efficient in-process path). The same plain
+function, :func:`evaluate_chunk`, runs in-process or on Dask workers, which import it from
+pamtune; only the client writes to the Zarr store (:mod:`pamtune.sweep.store`), one chunk at a
+time, so workers need no shared file system.
+"""
+from __future__ import annotations
+
+import math
+import os
+import socket
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..params import ParameterSet
+from .grid import Grid, parse_grid
+
+__all__ = ["evaluate_chunk", "evaluate_chunk_timed", "sweep_config", "params_from_config",
+           "default_chunk", "run_sweep", "SweepSummary", "SweepSettings", "settings_from_params",
+           "OBJECTIVE_ROWS"]
+
+#: Rows of :func:`evaluate_chunk`'s output before the secondary metrics: the objective, then the
+#: simulator's status code.
+OBJECTIVE_ROWS = ("cost", "status")
+
+#: Default target work per chunk in instance-steps (about 10-30 s on one core today; far above
+#: the ~2.5 ms a Dask task costs, far below the time one would mind losing to a kill).
+TARGET_CHUNK_WORK = 2.0e8
+
+
+def sweep_config(params: ParameterSet, objective: str, *, metrics: Sequence[str] = (), cap: float | None = None,
+                 backend: str | None = None, threads: int | None = None, seed: int | None = None) -> dict[str, Any]:
+    """The JSON-able description of a sweep that :func:`evaluate_chunk` receives.
+
+    Parameters
+    ----------
+    params : ParameterSet
+        The system (batch-wide fields, defaults of the per-instance ones).
+    objective : str
+        A name from :func:`pamtune.objectives.available`.
+    metrics : sequence of str
+        Secondary metrics to keep (objective names or :attr:`pamtune.BatchResult.metrics` keys).
+    cap : float, optional
+        Per-instance early stop of an integral objective (the value is then a lower bound).
+    backend, threads, seed
+        As in :func:`pamtune.simulate_batch`; ``threads=None`` uses all cores in-process and the
+        worker's thread count on a Dask worker.
+    """
+    from .. import objectives as _obj
+    if not isinstance(objective, str) or objective not in _obj.available():
+        raise ConfigError("--objective", objective, "one of " + ", ".join(_obj.available()))
+    metrics = [m for m in metrics if m]
+    allowed_metrics = set(_obj.available()) | _metric_names()
+    for m in metrics:
+        if m not in allowed_metrics:
+            raise ConfigError("--metrics", m, "objective or metric names: " + ", ".join(sorted(allowed_metrics)))
+    if len(set(metrics)) != len(metrics):
+        raise ConfigError("--metrics", ",".join(metrics), "each metric once")
+    if cap is not None:
+        if not (isinstance(cap, (int, float)) and math.isfinite(cap) and cap > 0):
+            raise ConfigError("--cap", cap, "a finite number > 0")
+        if _obj.get(objective).cap_metric is None:
+            raise ConfigError("--cap", cap, "a cap only with an integral objective (iae, itae, ise)")
+    return {"params": params.to_dict(), "name": params.name, "objective": objective, "metrics": list(metrics),
+            "cap": None if cap is None else float(cap), "backend": backend,
+            "threads": None if threads is None else int(threads), "seed": seed}
+
+
+def _metric_names() -> set[str]:
+    from ..sim import kernel as K
+    return set(K.OUT_FIELDS) | {"direct", "rise_time", "overshoot_pct"}
+
+
+def params_from_config(config: Mapping[str, Any]) -> ParameterSet:
+    """Rebuild the :class:`ParameterSet` of a :func:`sweep_config` dictionary."""
+    flat = {f"{s}.{k}": v for s, tab in config["params"].items() for k, v in tab.items()}
+    return ParameterSet(flat, name=str(config.get("name", "sweep")))
+
+
+def _worker_threads() -> int | None:
+    try:
+        from distributed import get_worker
+        return int(get_worker().state.nthreads)
+    except Exception:
+        return None
+
+
+def evaluate_chunk(config: Mapping[str, Any], chunk_spec: Mapping[str, Any]) -> np.ndarray:
+    """Simulate one chunk of a sweep grid.
+
+    A plain, importable function: Dask workers run it as ``evaluate_chunk(config, chunk_spec)``.
+
+    Parameters
+    ----------
+    config : mapping
+        From :func:`sweep_config`.
+    chunk_spec : mapping
+        From :meth:`pamtune.sweep.grid.Grid.chunk_spec`: the axis values of the chunk, the axis
+        order and the constants.
+
+    Returns
+    -------
+    ndarray
+        ``(2 + n_metrics, *chunk_shape)`` float64: the objective, the status code (0 ok, 2
+        capped: the objective is then a lower bound, 3 diverged, ...), then each secondary
+        metric.
+    """
+    from ..sim import simulate_batch
+    params = params_from_config(config)
+    order = list(chunk_spec["axis_order"])
+    axes = [np.asarray(chunk_spec["axes"][k], dtype=float) for k in order]
+    shape = tuple(a.size for a in axes)
+    mesh = np.meshgrid(*axes, indexing="ij") if axes else []
+    inputs: dict[str, Any] = {k: float(v) for k, v in chunk_spec.get("constants", {}).items()}
+    for k, m in zip(order, mesh):
+        inputs[k] = m.ravel()
+    initial_y = inputs.pop("initial_y", None)
+    n = int(np.prod(shape, dtype=np.int64)) if shape else 1
+    threads = config.get("threads")
+    if threads is None:
+        threads = _worker_threads()
+    seed = config.get("seed")
+    if seed is not None:  # one noise stream per chunk, a pure function of (seed, chunk index)
+        seed = int(np.random.SeedSequence([int(seed)] + [int(i) for i in chunk_spec["index"]]).generate_state(1)[0] >> 1)
+    res = simulate_batch(params, objective=config["objective"], cap=config.get("cap"), backend=config.get("backend"),
+                         threads=threads, seed=seed, initial_y=initial_y, n=n, inputs=inputs)
+    rows = [res.cost, res.status.astype(float)]
+    for m in config.get("metrics", []):
+        rows.append(np.asarray(res.metrics[m], dtype=float) if m in res.metrics else np.asarray(res.evaluate(m), float))
+    return np.stack([np.broadcast_to(r, (n,)) for r in rows]).reshape((len(rows),) + shape)
+
+
+def evaluate_chunk_timed(config: Mapping[str, Any], chunk_spec: Mapping[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
+    """:func:`evaluate_chunk` plus where and how long it ran (``seconds``, ``host``, ``pid``)."""
+    t0 = time.perf_counter()
+    out = evaluate_chunk(config, chunk_spec)
+    return out, {"seconds": time.perf_counter() - t0, "host": socket.gethostname(), "pid": os.getpid(),
+                 "finished": time.time()}
+
+
+def default_chunk(params: ParameterSet, grid: Grid, workers: int = 1) -> int:
+    """Grid points per chunk: about :data:`TARGET_CHUNK_WORK` instance-steps, a multiple of the
+    kernel's 64-lane block, and at least ``4 * workers`` chunks when the grid allows."""
+    n_steps = max(1, int(round(params["scenario.duration_s"] / params["simulation.dt_s"])))
+    c = max(64, int(TARGET_CHUNK_WORK // n_steps) // 64 * 64)
+    per_worker = grid.size // max(1, 4 * workers)
+    if per_worker >= 64:
+        c = min(c, per_worker // 64 * 64)
+    return max(1, min(c, grid.size))
+
+
+@dataclass
+class SweepSettings:
+    """What a sweep needs besides the parameter set (the CLI and ``[sweep]`` merge into this)."""
+
+    grid: Grid
+    objective: str = "iae"
+    metrics: list[str] = field(default_factory=list)
+    cap: float | None = None
+    chunk: int | None = None
+    scheduler: str | None = None
+    workers: int | None = None
+    threads: int | None = None
+    backend: str | None = None
+    seed: int | None = None
+    cluster: dict[str, Any] | None = None
+
+
+def settings_from_params(params: ParameterSet, *, grid: str | None = None, objective: str | None = None,
+                         metrics: str | Sequence[str] | None = None, cap: float | None = None,
+                         chunk: int | None = None, scheduler: str | None = None, workers: int | None = None,
+                         threads: int | None = None, backend: str | None = None, seed: int | None = None,
+                         force: bool = False) -> SweepSettings:
+    """Merge a config's ``[sweep]`` table (``params.extra["sweep"]``) with explicit overrides.
+
+    ``[sweep]`` keys: ``grid`` (a string or a table ``{kp = "0:1000:1", kd = 1}``), ``objective``,
+    ``metrics`` (list or comma string), ``cap``, ``chunk``, ``scheduler``, ``workers``,
+    ``threads``, ``backend``, ``seed``, ``force``, and a ``[sweep.cluster]`` table.
+    """
+    tab = dict(params.extra.get("sweep", {}) or {})
+    known = {"grid", "objective", "metrics", "cap", "chunk", "scheduler", "workers", "threads", "backend", "seed",
+             "force", "cluster"}
+    for k in tab:
+        if k not in known:
+            raise ConfigError(f"sweep.{k}", tab[k], "keys of [sweep]: " + ", ".join(sorted(known)), params.source)
+    g = grid if grid is not None else tab.get("grid")
+    if g is None:
+        raise ConfigError("--grid", None, "a grid (--grid kp=0:1000:1,ki=0:1000:1,kd=1 or [sweep] grid = ...)")
+    m = metrics if metrics is not None else tab.get("metrics", [])
+    if isinstance(m, str):
+        m = [s.strip() for s in m.split(",") if s.strip()]
+    cluster = tab.get("cluster")
+    if cluster is not None and not isinstance(cluster, Mapping):
+        raise ConfigError("sweep.cluster", cluster, "a table [sweep.cluster] kind = \"slurm\" cores = ... memory = ...")
+
+    def pick(v, key):
+        return v if v is not None else tab.get(key)
+
+    grid_obj = parse_grid(g, force=bool(force or tab.get("force", False)))
+    if not grid_obj.axes:
+        raise ConfigError("--grid", grid_obj.spec, "at least one swept axis (lo:hi:step or a list of 2+ values)")
+    s = SweepSettings(grid=grid_obj, objective=pick(objective, "objective") or "iae", metrics=list(m),
+                      cap=pick(cap, "cap"), chunk=pick(chunk, "chunk"), scheduler=pick(scheduler, "scheduler"),
+                      workers=pick(workers, "workers"), threads=pick(threads, "threads"),
+                      backend=pick(backend, "backend"), seed=pick(seed, "seed"),
+                      cluster=dict(cluster) if cluster is not None else None)
+    for name in ("chunk", "workers", "threads"):
+        v = getattr(s, name)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+            raise ConfigError(f"--{name}", v, "an integer >= 1")
+    return s
+
+
+@dataclass
+class SweepSummary:
+    """What a call of :func:`run_sweep` did."""
+
+    out: str
+    shape: tuple[int, ...]
+    chunk_shape: tuple[int, ...]
+    n_chunks: int
+    chunks_before: int
+    chunks_computed: int
+    simulations: int
+    wall_s: float
+    compute_s: float
+    mode: str
+    workers: int | None
+    optimum: dict[str, Any]
+    resumed: bool
+
+    @property
+    def sims_per_s(self) -> float:
+        return self.simulations / self.wall_s if self.wall_s > 0 else float("nan")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d["sims_per_s"] = self.sims_per_s
+        d["overhead_per_chunk_s"] = self.overhead_per_chunk_s
+        return d
+
+    @property
+    def overhead_per_chunk_s(self) -> float:
+        """``(wall * slots - sum of chunk compute times) / chunks``: time per chunk not spent
+        simulating (scheduling, transfers, writes, idle slots at the end)."""
+        if not self.chunks_computed:
+            return float("nan")
+        slots = 1 if self.mode == "in-process" else max(1, self.workers or 1)
+        return (self.wall_s * slots - self.compute_s) / self.chunks_computed
+
+
+def _make_cluster(cluster: Mapping[str, Any], workers: int | None):
+    """A Dask cluster object from a ``[sweep.cluster]`` table."""
+    spec = dict(cluster)
+    kind = str(spec.pop("kind", "")).lower()
+    jobs = spec.pop("jobs", None)
+    if kind == "local":
+        from distributed import LocalCluster
+        n = int(jobs or workers or os.cpu_count() or 1)
+        return LocalCluster(n_workers=n, threads_per_worker=int(spec.pop("threads_per_worker", 1)), processes=True,
+                            **spec), None
+    classes = {"slurm": "SLURMCluster", "pbs": "PBSCluster", "sge": "SGECluster", "lsf": "LSFCluster",
+               "htcondor": "HTCondorCluster", "oar": "OARCluster", "moab": "MoabCluster"}
+    if kind not in classes:
+        raise ConfigError("sweep.cluster.kind", kind or None, "one of local, " + ", ".join(classes))
+    try:
+        import dask_jobqueue  # noqa: F401
+    except ImportError:
+        raise ConfigError("sweep.cluster.kind", kind,
+                          "a cluster kind whose library is installed: dask-jobqueue is not "
+                          "(pip install dask-jobqueue), or use --scheduler tcp://HOST:PORT") from None
+    cls = getattr(dask_jobqueue, classes[kind])
+    c = cls(**spec)
+    return c, int(jobs or 1)
+
+
+def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwrite: bool = False,
+              progress: bool = True, on_chunk: Callable[[tuple[int, ...]], None] | None = None,
+              max_chunks: int | None = None) -> SweepSummary:
+    """Run (or resume) a sweep into the Zarr store ``out``.
+
+    Parameters
+    ----------
+    params : ParameterSet
+        The system.
+    settings : SweepSettings
+        Grid, objective, chunking and where to run (see :func:`settings_from_params`).
+    out : str
+        Directory of the Zarr store. An existing store of the same sweep is resumed: only chunks
+        whose ``done`` flag is unset are computed.
+    overwrite : bool
+        Replace an existing store of a different sweep instead of raising.
+    progress : bool
+        Show a tqdm bar on stderr (chunks, simulations per second, time left).
+    on_chunk : callable, optional
+        Called with each chunk index after it was written (tests, monitoring).
+    max_chunks : int, optional
+        Stop after computing this many chunks (the store stays resumable).
+
+    Returns
+    -------
+    SweepSummary
+    """
+    from . import store as S
+
+    grid = settings.grid
+    config = sweep_config(params, settings.objective, metrics=settings.metrics, cap=settings.cap,
+                          backend=settings.backend, threads=settings.threads, seed=settings.seed)
+    existing = S.existing_chunk_shape(out)
+    if settings.chunk is None and existing is not None and not overwrite and len(existing) == len(grid.shape):
+        chunk_shape = existing
+    else:
+        chunk = settings.chunk or default_chunk(params, grid, settings.workers or 1)
+        chunk_shape = grid.chunk_shape(int(chunk))
+    st = S.SweepStore.open_or_create(out, params, config, grid, chunk_shape, overwrite=overwrite)
+    done = st.done()
+    todo = [(idx, sl) for idx, sl in grid.chunks(chunk_shape) if not done[idx]]
+    if max_chunks is not None:
+        todo = todo[:max_chunks]
+    n_chunks = int(np.prod(grid.chunk_grid(chunk_shape)))
+    before = int(done.sum())
+    n_sims = sum(int(np.prod([s.stop - s.start for s in sl])) for _, sl in todo)
+    from tqdm.auto import tqdm
+    bar = tqdm(total=n_sims, unit="sim", unit_scale=True, desc="sweep", disable=not progress, smoothing=0.1,
+               dynamic_ncols=True)
+    bar.set_postfix_str(f"chunks {before}/{n_chunks}")
+    finished = before
+    compute_s = 0.0
+    t0 = time.perf_counter()
+    run_id = st.begin_run(mode="dask" if (settings.scheduler or settings.cluster) else "in-process")
+
+    def commit(idx, sl, data, info):
+        nonlocal finished, compute_s
+        st.write_chunk(idx, sl, data, info)
+        finished += 1
+        compute_s += info["seconds"]
+        bar.update(int(np.prod([s.stop - s.start for s in sl])))
+        bar.set_postfix_str(f"chunks {finished}/{n_chunks}")
+        if on_chunk is not None:
+            on_chunk(idx)
+
+    mode, workers = "in-process", settings.threads
+    try:
+        if settings.scheduler or settings.cluster:
+            mode = "dask"
+            workers = _run_dask(config, grid, todo, settings, commit)
+        else:
+            for idx, sl in todo:
+                data, info = evaluate_chunk_timed(config, grid.chunk_spec(idx, sl))
+                commit(idx, sl, data, info)
+    finally:
+        bar.close()
+        wall = time.perf_counter() - t0
+        st.end_run(run_id, chunks=finished - before, wall_s=wall)
+    opt = st.optimum()
+    return SweepSummary(out=str(out), shape=grid.shape, chunk_shape=chunk_shape, n_chunks=n_chunks,
+                        chunks_before=before, chunks_computed=finished - before, simulations=n_sims, wall_s=wall,
+                        compute_s=compute_s, mode=mode, workers=workers, optimum=opt, resumed=before > 0)
+
+
+def _run_dask(config, grid: Grid, todo, settings: SweepSettings, commit) -> int:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:  # pragma: no cover - distributed is a dependency
+        raise ConfigError("--scheduler", settings.scheduler, "dask.distributed installed") from None
+    cluster = None
+    own_cluster = False
+    addr = settings.scheduler
+    if addr == "local" or (addr is None and settings.cluster is not None):
+        spec = {"kind": "local"} if addr == "local" else settings.cluster
+        cluster, jobs = _make_cluster(spec, settings.workers)
+        own_cluster = True
+        if jobs and spec.get("kind") != "local":
+            cluster.scale(jobs=jobs)
+        client = Client(cluster)
+    else:
+        if not isinstance(addr, str) or "://" not in addr:
+            raise ConfigError("--scheduler", addr, "a Dask scheduler address such as tcp://HOST:8786, or 'local'")
+        try:
+            client = Client(addr, timeout="20s")
+        except OSError as exc:
+            raise ConfigError("--scheduler", addr, f"a reachable Dask scheduler ({exc})") from None
+    try:
+        n_workers = len(client.scheduler_info(n_workers=-1)["workers"]) if _has_n_workers_kw(client) else \
+            len(client.scheduler_info()["workers"])
+        futs = {}
+        for idx, sl in todo:
+            f = client.submit(evaluate_chunk_timed, config, grid.chunk_spec(idx, sl), pure=False, retries=2,
+                              key=f"pamtune-chunk-{'-'.join(map(str, idx))}-{os.getpid()}-{time.time_ns()}")
+            futs[f] = (idx, sl)
+        for f in as_completed(list(futs)):
+            data, info = f.result()
+            idx, sl = futs.pop(f)
+            commit(idx, sl, data, info)
+        return n_workers
+    finally:
+        client.close()
+        if own_cluster and cluster is not None:
+            cluster.close()
+
+
+def _has_n_workers_kw(client) -> bool:
+    import inspect
+    try:
+        return "n_workers" in inspect.signature(client.scheduler_info).parameters
+    except (TypeError, ValueError):
+        return False

@@ -1,0 +1,401 @@
+"""Objective maps: an in-memory view of a sweep (from a Zarr store or computed directly) and the
+heatmap of the thesis's fig. 41 with the grid optimum and an optimiser's points on it."""
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..errors import ConfigError, DataError
+from ..params import ParameterSet
+from .store import optimum_of
+
+__all__ = ["SweepMap", "open_map", "coarse_map", "read_points_csv", "parse_assignments", "load_study_points"]
+
+
+@dataclass
+class SweepMap:
+    """An objective over a grid.
+
+    Attributes
+    ----------
+    values : ndarray
+        The objective, one dimension per axis (NaN where not computed).
+    coords : dict
+        ``axis name -> 1-D coordinate array``, in dimension order.
+    objective : str
+        Objective name.
+    status : ndarray or None
+        Simulator status per point (2 = capped: ``values`` is a lower bound there).
+    constants : dict
+        Fixed inputs of the sweep (``{"kd": 1.0}``).
+    metrics : dict
+        Secondary metric arrays.
+    meta : dict
+        The store's metadata when read from one.
+    """
+
+    values: np.ndarray
+    coords: dict[str, np.ndarray]
+    objective: str = "cost"
+    status: np.ndarray | None = None
+    constants: dict[str, float] = field(default_factory=dict)
+    metrics: dict[str, np.ndarray] = field(default_factory=dict)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def axes(self) -> list[str]:
+        return list(self.coords)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return self.values.shape
+
+    @property
+    def capped(self) -> np.ndarray:
+        """True where the value is only a lower bound (early-stopped instance)."""
+        if self.status is None:
+            return np.zeros(self.values.shape, bool)
+        return self.status == 2
+
+    @property
+    def computed(self) -> np.ndarray:
+        """True where the point was computed."""
+        if self.status is None:
+            return ~np.isnan(self.values)
+        return self.status >= 0
+
+    def optimum(self) -> dict[str, Any]:
+        """The grid point of the lowest finite value: ``{"cost", axis: value..., "index"}``."""
+        return optimum_of(self.values, self.coords)
+
+    def slice(self, **fixed: float) -> "SweepMap":
+        """Fix some axes at (the coordinate nearest to) a value; they become constants."""
+        idx: list[Any] = []
+        consts = dict(self.constants)
+        coords = {}
+        for name, c in self.coords.items():
+            if name in fixed:
+                j = int(np.argmin(np.abs(c - float(fixed[name]))))
+                if not math.isclose(c[j], float(fixed[name]), rel_tol=1e-9, abs_tol=1e-12):
+                    tol = np.min(np.abs(np.diff(c))) / 2 if c.size > 1 else 0
+                    if abs(c[j] - float(fixed[name])) > tol:
+                        raise ConfigError(f"--slice {name}", fixed[name],
+                                          f"a value on the axis ({c[0]:g} .. {c[-1]:g}, {c.size} points)")
+                idx.append(j)
+                consts[name] = float(c[j])
+            else:
+                idx.append(slice(None))
+                coords[name] = c
+        unknown = set(fixed) - set(self.coords)
+        if unknown:
+            raise ConfigError("--slice", ",".join(sorted(unknown)), "swept axes: " + ", ".join(self.coords))
+        t = tuple(idx)
+        return SweepMap(self.values[t], coords, self.objective, None if self.status is None else self.status[t],
+                        consts, {k: v[t] for k, v in self.metrics.items()}, self.meta)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"objective": self.objective, "axes": self.axes, "shape": list(self.shape),
+                "constants": self.constants, "optimum": self.optimum(),
+                "computed": int(self.computed.sum()), "capped": int(self.capped.sum())}
+
+    # ------------------------------------------------------------------ plotting
+    def plot(self, path: str | None = None, *, points: Any = None, recommended: Any = None, log: bool = False,
+             x: str | None = None, y: str | None = None, title: str | None = None, max_panels: int = 12):
+        """Heatmap of the objective over two axes (fig. 41) with the grid optimum marked.
+
+        Parameters
+        ----------
+        path : str, optional
+            Save the figure there (PNG, PDF, SVG by extension).
+        points : array (m, 2+) or mapping or list of mappings, optional
+            Evaluated points to overlay (small grey dots). An array's columns are the map's x and
+            y axes; mappings are keyed by axis name.
+        recommended : same forms, optional
+            Recommended points (black triangles, as the SA solutions of fig. 41).
+        log : bool
+            Logarithmic colour scale.
+        x, y : str, optional
+            Axis names for the horizontal and vertical direction (default: the first two axes).
+            A third swept axis becomes a grid of panels, one per value (at most ``max_panels``,
+            evenly picked); more axes need :meth:`slice` first.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        import matplotlib
+        if path is not None:
+            matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+        from matplotlib.colors import LogNorm, Normalize
+
+        axes = self.axes
+        if len(axes) == 1:
+            return self._plot_1d(path, title)
+        x = x or axes[0]
+        y = y or [a for a in axes if a != x][0]
+        for nm in (x, y):
+            if nm not in axes:
+                raise ConfigError("axis", nm, "a swept axis: " + ", ".join(axes))
+        rest = [a for a in axes if a not in (x, y)]
+        if len(rest) > 1:
+            raise ConfigError("--slice", None, f"fix all but three axes (this map has {', '.join(axes)})")
+        if rest:
+            r = rest[0]
+            cr = self.coords[r]
+            pick = np.unique(np.linspace(0, cr.size - 1, min(cr.size, max_panels)).round().astype(int))
+            panels = [(f"{r} = {cr[j]:g}", self.slice(**{r: cr[j]})) for j in pick]
+        else:
+            panels = [(None, self)]
+        fin = np.isfinite(self.values)
+        vmin = float(np.nanmin(self.values[fin])) if fin.any() else 1.0
+        vmax = float(np.nanmax(self.values[fin])) if fin.any() else 1.0
+        if log:
+            pos = self.values[fin & (self.values > 0)]
+            vmin = float(pos.min()) if pos.size else 1e-12
+            norm = LogNorm(vmin=vmin, vmax=max(vmax, vmin * 10))
+        else:
+            norm = Normalize(vmin=vmin, vmax=vmax if vmax > vmin else vmin + 1)
+        n = len(panels)
+        ncol = min(n, 4 if n > 4 else n)
+        nrow = -(-n // ncol)
+        fig, axs = plt.subplots(nrow, ncol, figsize=(5.2 * ncol, 4.3 * nrow), squeeze=False)
+        glob = self.optimum()
+        mesh = None
+        for k, (label, m) in enumerate(panels):
+            ax = axs[k // ncol][k % ncol]
+            v = m.values if m.axes.index(x) == 0 else m.values.T
+            vv = np.where(np.isfinite(v) & ((v > 0) if log else True), v, np.nan)
+            cmap = matplotlib.colormaps["viridis"].copy()
+            cmap.set_bad("lightgrey")
+            mesh = ax.pcolormesh(_edges(m.coords[x]), _edges(m.coords[y]), vv.T, norm=norm, cmap=cmap,
+                                 shading="flat", rasterized=True)
+            opt = m.optimum()
+            if opt:
+                ax.plot(opt[x], opt[y], "o", ms=11, mfc="none", mec="red", mew=2.2,
+                        label=f"grid optimum ({x}={opt[x]:g}, {y}={opt[y]:g}, {self.objective}={opt['cost']:.4g})"
+                        if not rest else f"panel optimum ({opt['cost']:.4g})")
+            if rest and glob and glob.get(rest[0]) == m.constants.get(rest[0]):
+                ax.plot(glob[x], glob[y], "*", ms=14, color="red", label="global optimum")
+            if m.capped.any() and min(m.values.shape) > 1:
+                cz = m.capped if m.axes.index(x) == 0 else m.capped.T
+                ax.contour(m.coords[x], m.coords[y], cz.T.astype(float), levels=[0.5], colors="white",
+                           linewidths=0.8)
+            pts = _as_points(points, x, y)
+            if pts is not None and len(pts):
+                ax.plot(pts[:, 0], pts[:, 1], ".", ms=3, color="0.25", alpha=0.6, label=f"evaluated ({len(pts)})")
+            rec = _as_points(recommended, x, y)
+            if rec is not None and len(rec):
+                ax.plot(rec[:, 0], rec[:, 1], "^", ms=9, color="black", mec="white", mew=0.8, label="recommended")
+            ax.set_xlim(_edges(m.coords[x])[[0, -1]])
+            ax.set_ylim(_edges(m.coords[y])[[0, -1]])
+            ax.set_xlabel(x)
+            ax.set_ylabel(y)
+            ax.set_title(label or (title or _default_title(self)), fontsize=10)
+            ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+        for k in range(n, nrow * ncol):
+            axs[k // ncol][k % ncol].axis("off")
+        if mesh is not None:
+            cb = fig.colorbar(mesh, ax=axs.ravel().tolist(), shrink=0.9)
+            cb.set_label(self.objective + (" (log scale)" if log else "") +
+                         ("; white contour: capped, lower bound" if self.capped.any() else ""))
+        if rest and title:
+            fig.suptitle(title)
+        if path is not None:
+            fig.savefig(path, dpi=130)
+            plt.close(fig)
+        return fig
+
+    def _plot_1d(self, path, title):
+        import matplotlib
+        if path is not None:
+            matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+        (name, c), = self.coords.items()
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.plot(c, self.values, "-")
+        opt = self.optimum()
+        if opt:
+            ax.plot(opt[name], opt["cost"], "o", mfc="none", mec="red", ms=10, label=f"optimum {name}={opt[name]:g}")
+            ax.legend()
+        ax.set_xlabel(name)
+        ax.set_ylabel(self.objective)
+        ax.set_title(title or _default_title(self))
+        if path is not None:
+            fig.savefig(path, dpi=130)
+            plt.close(fig)
+        return fig
+
+
+def _default_title(m: SweepMap) -> str:
+    c = ", ".join(f"{k} = {v:g}" for k, v in m.constants.items())
+    return f"{m.objective} map" + (f" at {c}" if c else "")
+
+
+def _edges(c: np.ndarray) -> np.ndarray:
+    c = np.asarray(c, float)
+    if c.size == 1:
+        return np.array([c[0] - 0.5, c[0] + 0.5])
+    mid = (c[1:] + c[:-1]) / 2
+    return np.concatenate([[c[0] - (mid[0] - c[0])], mid, [c[-1] + (c[-1] - mid[-1])]])
+
+
+def _as_points(pts: Any, x: str, y: str) -> np.ndarray | None:
+    if pts is None:
+        return None
+    if isinstance(pts, Mapping):
+        if x in pts and y in pts:
+            return np.column_stack([np.atleast_1d(np.asarray(pts[x], float)), np.atleast_1d(np.asarray(pts[y], float))])
+        raise ConfigError("points", sorted(pts), f"columns {x} and {y}")
+    if isinstance(pts, (list, tuple)) and pts and isinstance(pts[0], Mapping):
+        return np.array([[float(p[x]), float(p[y])] for p in pts if x in p and y in p]).reshape(-1, 2)
+    a = np.asarray(pts, dtype=float)
+    if a.ndim == 1:
+        a = a[None, :]
+    if a.ndim != 2 or a.shape[1] < 2:
+        raise ConfigError("points", f"array of shape {a.shape}", f"an (m, 2+) array with columns {x}, {y}, ...")
+    return a[:, :2]
+
+
+def open_map(path: str | Path) -> SweepMap:
+    """Read a sweep store written by ``pamtune sweep`` into a :class:`SweepMap`."""
+    import zarr
+    from .store import ATTR
+    p = Path(path)
+    if not (p / "zarr.json").is_file():
+        raise DataError(f"{p}: not a Zarr store (no zarr.json); write one with `pamtune sweep ... --out {p}`")
+    g = zarr.open_group(str(p), mode="r")
+    meta = dict(g.attrs.get(ATTR, {}))
+    if not meta:
+        raise DataError(f"{p}: a Zarr group without pamtune sweep metadata (attrs['{ATTR}'])")
+    coords = {a: np.asarray(g[f"coords/{a}"][...]) for a in meta["axes"]}
+    metrics = {m: np.asarray(g[f"metrics/{m}"][...]) for m in meta.get("metrics", [])}
+    return SweepMap(np.asarray(g["cost"][...]), coords, meta["objective"], np.asarray(g["status"][...]),
+                    dict(meta.get("constants", {})), metrics, meta)
+
+
+def coarse_map(params: ParameterSet | str, *, kp: Any = "0:1000:50", ki: Any = "0:1000:50", kd: Any = 1.0,
+               objective: str = "iae", cap: float | None = None, chunk: int = 4096, threads: int | None = None,
+               progress: bool = False, **other: Any) -> SweepMap:
+    """Compute a small objective map in memory (no store), e.g. for a demo figure.
+
+    Parameters
+    ----------
+    params : ParameterSet or str
+        The system.
+    kp, ki, kd : array-like, str or float
+        Axis values: an array/list, a ``"lo:hi:step"`` string, or a scalar (a constant).
+    objective : str
+        Objective name.
+    cap : float, optional
+        Early stop (values above the cap become lower bounds, flagged in ``status``).
+    chunk : int
+        Simulations per batch.
+    **other
+        Further axes or constants by input name (``setpoint=[0.01, 0.02]``).
+
+    Returns
+    -------
+    SweepMap
+        Call ``.plot(path, points=..., recommended=...)`` to draw it.
+    """
+    from ..sim import as_params
+    from .core import evaluate_chunk, sweep_config
+    from .grid import parse_grid
+    p = as_params(params)
+    spec: dict[str, Any] = {}
+    for name, v in {"kp": kp, "ki": ki, "kd": kd, **other}.items():
+        if isinstance(v, str):
+            spec[name] = v
+        elif np.ndim(v) == 0:
+            spec[name] = repr(float(v))
+        else:
+            spec[name] = [float(t) for t in np.asarray(v, float).ravel()]
+    grid = parse_grid(spec)
+    if not grid.axes:
+        raise ConfigError("coarse_map", spec, "at least one swept axis")
+    cfg = sweep_config(p, objective, cap=cap, threads=threads)
+    cs = grid.chunk_shape(chunk)
+    values = np.full(grid.shape, np.nan)
+    status = np.full(grid.shape, -1, np.int8)
+    from tqdm.auto import tqdm
+    for idx, sl in tqdm(list(grid.chunks(cs)), desc="map", unit="chunk", disable=not progress):
+        out = evaluate_chunk(cfg, grid.chunk_spec(idx, sl))
+        values[sl] = out[0]
+        status[sl] = out[1]
+    return SweepMap(values, grid.coords(), objective, status, {a.name: a.values[0] for a in grid.constants},
+                    meta={"grid_spec": grid.spec, "config_name": p.name, "cap": cap})
+
+
+def read_points_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """Read evaluated points from a CSV with a header (columns such as ``kp,ki,kd,value``)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError("--points", str(p), "an existing CSV file with a header kp,ki[,...]")
+    with p.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise DataError(f"{p}: no rows")
+    cols: dict[str, list[float]] = {k.strip(): [] for k in rows[0] if k is not None}
+    for i, r in enumerate(rows):
+        for k in cols:
+            try:
+                cols[k].append(float(r[k]))
+            except (TypeError, ValueError):
+                cols[k].append(np.nan)
+    return {k: np.asarray(v) for k, v in cols.items()}
+
+
+def parse_assignments(text: str, field: str = "--recommended") -> dict[str, float]:
+    """``"kp=120,ki=30"`` -> ``{"kp": 120.0, "ki": 30.0}``."""
+    out: dict[str, float] = {}
+    for item in (s.strip() for s in text.split(",") if s.strip()):
+        if "=" not in item:
+            raise ConfigError(field, item, "name=value items separated by commas")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = float(v)
+        except ValueError:
+            raise ConfigError(field, item, "name=number") from None
+    if not out:
+        raise ConfigError(field, text, "at least one name=value")
+    return out
+
+
+def load_study_points(storage: str, study_name: str | None) -> tuple[dict[str, np.ndarray], list[dict[str, float]]]:
+    """Evaluated and recommended points of an Optuna study (RDB storage, e.g. ``sqlite:///runs.db``).
+
+    Evaluated points are the complete trials' params; recommended points come from the study's
+    user attribute ``"recommended"`` (a mapping of gains, a list of them, or a list of values in
+    the trials' parameter order) and from trials whose user attribute ``"recommended"`` is true.
+    """
+    try:
+        import optuna
+    except ImportError:  # pragma: no cover
+        raise ConfigError("--study", storage, "optuna installed (pip install optuna)") from None
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        st = optuna.load_study(study_name=study_name, storage=storage)
+    except Exception as exc:
+        raise ConfigError("--study", storage, f"an Optuna storage with study {study_name!r} ({exc})") from None
+    trials = [t for t in st.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    names = sorted({k for t in trials for k in t.params})
+    pts = {k: np.array([float(t.params.get(k, np.nan)) for t in trials]) for k in names}
+    rec: list[dict[str, float]] = []
+    ra = st.user_attrs.get("recommended")
+    order = list(trials[0].params) if trials else names
+    for r in (ra if isinstance(ra, list) and ra and not isinstance(ra[0], (int, float)) else [ra]):
+        if isinstance(r, Mapping):
+            rec.append({k: float(v) for k, v in r.items() if isinstance(v, (int, float))})
+        elif isinstance(r, (list, tuple)) and r:
+            rec.append({k: float(v) for k, v in zip(order, r)})
+    for t in trials:
+        if t.user_attrs.get("recommended") is True:
+            rec.append({k: float(v) for k, v in t.params.items()})
+    return pts, rec
+

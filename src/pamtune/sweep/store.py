@@ -1,0 +1,250 @@
+"""The Zarr (v3) store of a sweep: layout, fingerprint, resume and per-chunk bookkeeping.
+
+Layout of ``map.zarr`` (a Zarr v3 group)::
+
+    /                      attrs["pamtune_sweep"]: objective, grid spec, config TOML, version, dt, ...
+    /cost                  float64, shape = grid shape, chunks = chunk shape, dimension_names = axes
+    /status                int8, simulator status per point (0 ok, 2 capped: cost is a lower bound, 3 diverged)
+    /metrics/<name>        float64, secondary metrics (``--metrics``)
+    /coords/<axis>         float64 1-D coordinate of each swept axis
+    /chunks/done           uint8, one flag per chunk (shape = chunk grid, one object per flag)
+    /chunks/count          int32, how many times the chunk was computed (over all runs)
+    /chunks/computed_at    float64, Unix time the chunk's result was written
+    /chunks/seconds        float64, compute time of the chunk on its worker
+    /chunks/run            int32, index of the run (attrs runs[]) that wrote it
+
+Every chunk of data is one object (file) in the store and zarr's LocalStore writes each object
+through a temporary file and a rename, so a write is all-or-nothing. A chunk's data arrays are
+written first and its ``done`` flag last: a sweep killed at any moment leaves only complete
+chunks flagged done, and resuming computes exactly the unflagged ones.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import os
+import shutil
+import socket
+import time
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..errors import ConfigError, DataError
+from ..params import ParameterSet
+from .grid import Grid
+
+__all__ = ["SweepStore", "fingerprint", "existing_chunk_shape", "FORMAT"]
+
+FORMAT = 1
+ATTR = "pamtune_sweep"
+
+
+def fingerprint(config: Mapping[str, Any], grid: Grid, chunk_shape: tuple[int, ...]) -> dict[str, Any]:
+    """The parts of a sweep that must match for a resume, and their hash."""
+    parts = {"params": config["params"], "objective": config["objective"], "metrics": list(config["metrics"]),
+             "cap": config["cap"], "seed": config.get("seed"), "grid": grid.to_dict(),
+             "chunk_shape": list(chunk_shape)}
+    h = {k: hashlib.sha256(json.dumps(v, sort_keys=True).encode()).hexdigest()[:16] for k, v in parts.items()}
+    h["all"] = hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+    return h
+
+
+def _is_store(path: Path) -> bool:
+    return (path / "zarr.json").is_file()
+
+
+def _read_meta(path: Path) -> dict[str, Any] | None:
+    import zarr
+    if not _is_store(path):
+        return None
+    try:
+        g = zarr.open_group(str(path), mode="r")
+    except Exception:
+        return None
+    return dict(g.attrs.get(ATTR, {})) or None
+
+
+def existing_chunk_shape(path: str | os.PathLike) -> tuple[int, ...] | None:
+    """The chunk shape of an existing sweep store at ``path`` (None if there is none)."""
+    meta = _read_meta(Path(path))
+    return tuple(meta["chunk_shape"]) if meta and "chunk_shape" in meta else None
+
+
+class SweepStore:
+    """A sweep's Zarr group opened for writing chunks (use :meth:`open_or_create`)."""
+
+    def __init__(self, path: Path, group: Any, meta: dict[str, Any]):
+        self.path = path
+        self.group = group
+        self.meta = meta
+
+    # ------------------------------------------------------------------ creation / resume
+    @classmethod
+    def open_or_create(cls, path: str | os.PathLike, params: ParameterSet, config: Mapping[str, Any], grid: Grid,
+                       chunk_shape: tuple[int, ...], *, overwrite: bool = False) -> "SweepStore":
+        """Open the store of this sweep to resume it, or create it.
+
+        Raises
+        ------
+        ConfigError
+            ``path`` holds a different sweep (another grid, config, objective, metrics, cap, seed or
+            chunk shape) and ``overwrite`` is false, or ``path`` exists and is not a sweep store.
+        """
+        import zarr
+        p = Path(path)
+        fp = fingerprint(config, grid, chunk_shape)
+        if p.exists():
+            meta = _read_meta(p)
+            if meta is None:
+                if p.is_dir() and not any(p.iterdir()):
+                    shutil.rmtree(p)
+                else:
+                    raise ConfigError("--out", str(p), "a new path or an existing pamtune sweep store "
+                                                        "(this path exists and is not one; not touched)")
+            elif meta.get("fingerprint", {}).get("all") == fp["all"]:
+                return cls(p, zarr.open_group(str(p), mode="r+"), meta)
+            elif overwrite:
+                shutil.rmtree(p)
+            else:
+                old = meta.get("fingerprint", {})
+                diff = [k for k in fp if k != "all" and old.get(k) != fp[k]]
+                raise ConfigError("--out", str(p), "a store of the same sweep to resume; it holds a sweep with a "
+                                                    f"different {', '.join(diff) or 'format'} "
+                                                    "(use --overwrite to replace it, or another --out)")
+        return cls._create(p, params, config, grid, chunk_shape, fp)
+
+    @classmethod
+    def _create(cls, p: Path, params: ParameterSet, config: Mapping[str, Any], grid: Grid,
+                chunk_shape: tuple[int, ...], fp: dict[str, Any]) -> "SweepStore":
+        import zarr
+        from .. import __version__
+        tmp = p.with_name(p.name + f".creating-{os.getpid()}")
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        g = zarr.open_group(str(tmp), mode="w")
+        dims = grid.names
+        g.create_array("cost", shape=grid.shape, chunks=chunk_shape, dtype="float64", fill_value=np.nan,
+                       dimension_names=dims)
+        g.create_array("status", shape=grid.shape, chunks=chunk_shape, dtype="int8", fill_value=-1,
+                       dimension_names=dims)
+        mg = g.create_group("metrics")
+        for m in config["metrics"]:
+            mg.create_array(m, shape=grid.shape, chunks=chunk_shape, dtype="float64", fill_value=np.nan,
+                            dimension_names=dims)
+        cg = g.create_group("coords")
+        for a in grid.axes:
+            arr = cg.create_array(a.name, shape=(a.size,), chunks=(max(1, a.size),), dtype="float64",
+                                  dimension_names=[a.name])
+            arr[:] = a.array()
+            arr.attrs["key"] = a.key
+        kg = g.create_group("chunks")
+        cgrid = grid.chunk_grid(chunk_shape)
+        ones = (1,) * len(cgrid)
+        kg.create_array("done", shape=cgrid, chunks=ones, dtype="uint8", fill_value=0)
+        kg.create_array("count", shape=cgrid, chunks=ones, dtype="int32", fill_value=0)
+        kg.create_array("computed_at", shape=cgrid, chunks=ones, dtype="float64", fill_value=np.nan)
+        kg.create_array("seconds", shape=cgrid, chunks=ones, dtype="float64", fill_value=np.nan)
+        kg.create_array("run", shape=cgrid, chunks=ones, dtype="int32", fill_value=-1)
+        dt = float(params["simulation.dt_s"])
+        cap = config["cap"]
+        meta = {
+            "format": FORMAT,
+            "objective": config["objective"],
+            "metrics": list(config["metrics"]),
+            "grid_spec": grid.spec,
+            "grid": grid.to_dict(),
+            "axes": dims,
+            "constants": {a.name: a.values[0] for a in grid.constants},
+            "shape": list(grid.shape),
+            "chunk_shape": list(chunk_shape),
+            "chunk_grid": list(cgrid),
+            "config_toml": params.to_toml(),
+            "config_name": params.name,
+            "config_source": params.source,
+            "pamtune_version": __version__,
+            "dt_s": dt,
+            "duration_s": float(params["scenario.duration_s"]),
+            "n_steps": int(round(params["scenario.duration_s"] / dt)),
+            "cap": cap,
+            "seed": config.get("seed"),
+            "capped_note": ("cost holds exact values: no early stop" if cap is None else
+                            f"early stop at {config['objective']} > {cap}: where status == 2 the cost is only a "
+                            "lower bound (the integral when the instance was stopped, just above the cap)"),
+            "status_codes": {"-1": "not computed", "0": "ok", "1": "stopped at crossing", "2": "capped (lower bound)",
+                             "3": "diverged", "4": "muscle length left (0, L)"},
+            "date_created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "fingerprint": fp,
+            "runs": [],
+        }
+        g.attrs[ATTR] = meta
+        if p.exists():  # a concurrent creator won; use theirs if it matches
+            shutil.rmtree(tmp)
+            m2 = _read_meta(p)
+            if m2 is None or m2.get("fingerprint", {}).get("all") != fp["all"]:
+                raise ConfigError("--out", str(p), "a path no other sweep is creating at the same time")
+            return cls(p, zarr.open_group(str(p), mode="r+"), m2)
+        os.replace(tmp, p)
+        return cls(p, zarr.open_group(str(p), mode="r+"), meta)
+
+    # ------------------------------------------------------------------ runs and chunks
+    def _set_meta(self) -> None:
+        self.group.attrs[ATTR] = self.meta
+
+    def begin_run(self, mode: str) -> int:
+        """Record the start of a run; returns its index in ``attrs.runs``."""
+        runs = self.meta.setdefault("runs", [])
+        runs.append({"started": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+                     "host": socket.gethostname(), "pid": os.getpid(), "mode": mode,
+                     "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None})
+        self._set_meta()
+        return len(runs) - 1
+
+    def end_run(self, run: int, *, chunks: int, wall_s: float) -> None:
+        """Record the end of run ``run`` (not reached when the process is killed)."""
+        self.meta["runs"][run].update({"finished": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+                                       "chunks_computed": int(chunks), "wall_s": float(wall_s)})
+        self._set_meta()
+
+    def done(self) -> np.ndarray:
+        """The per-chunk done mask (bool, shape = chunk grid)."""
+        return np.asarray(self.group["chunks/done"][...]).astype(bool)
+
+    def write_chunk(self, index: tuple[int, ...], slices: tuple[slice, ...], data: np.ndarray,
+                    info: Mapping[str, Any]) -> None:
+        """Write one evaluated chunk (``data`` from :func:`evaluate_chunk`), then flag it done."""
+        shape = tuple(s.stop - s.start for s in slices)
+        if data.shape[1:] != shape or data.shape[0] != 2 + len(self.meta["metrics"]):
+            raise DataError(f"chunk {index}: result of shape {data.shape}, expected {(2 + len(self.meta['metrics']),) + shape}")
+        g = self.group
+        g["cost"][slices] = data[0]
+        g["status"][slices] = data[1].astype(np.int8)
+        for j, m in enumerate(self.meta["metrics"]):
+            g[f"metrics/{m}"][slices] = data[2 + j]
+        k = tuple(index)
+        cnt = g["chunks/count"]
+        cnt[k] = int(cnt[k]) + 1
+        g["chunks/seconds"][k] = float(info.get("seconds", np.nan))
+        g["chunks/computed_at"][k] = float(info.get("finished", time.time()))
+        g["chunks/run"][k] = len(self.meta.get("runs", [])) - 1
+        g["chunks/done"][k] = 1  # last: the chunk counts as done only once everything is written
+
+    def optimum(self) -> dict[str, Any]:
+        """The grid point of the lowest finite cost computed so far."""
+        cost = np.asarray(self.group["cost"][...])
+        return optimum_of(cost, {a: np.asarray(self.group[f"coords/{a}"][...]) for a in self.meta["axes"]})
+
+
+def optimum_of(cost: np.ndarray, coords: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """``{"cost": c, axis: value, ..., "index": [...]}`` at the lowest finite cost (empty if none)."""
+    fin = np.isfinite(cost)
+    if not fin.any():
+        return {}
+    i = int(np.argmin(np.where(fin, cost, np.inf)))
+    idx = np.unravel_index(i, cost.shape)
+    out: dict[str, Any] = {"cost": float(cost[idx]), "index": [int(j) for j in idx]}
+    for (name, c), j in zip(coords.items(), idx):
+        out[name] = float(c[j])
+    return out
