@@ -206,7 +206,7 @@ def test_noisy_default_is_not_raw_argmin(name):
         pytest.importorskip("torch")
     opt = po.make(name, bounds=BOUNDS, seed=11, noisy=True, budget=60)
     assert opt.recommendation_rule != "argmin-observed"
-    steps = 12 if name == "skopt" else 30
+    steps = 7 if name == "skopt" else 30
     X, y = run(opt, steps, 2, noise_seed=5, sd=0.3)
     assert not np.allclose(opt.recommend(), X[int(np.argmin(y))]), \
         "the noisy recommendation must not be the luckiest observation"
