@@ -1,0 +1,623 @@
+"""The bench server: a fixed-rate control loop in its own thread, a TCP request server beside it.
+
+Threads
+-------
+* **control** (:meth:`BenchServer._loop`): sleeps to absolute deadlines ``t0 + k Ts`` (on an
+  overrun it skips the missed deadlines and counts them), reads the sensor, runs the safety
+  checks and the state machine, feeds the :class:`pamtune.control.pid.PID` the *measured*
+  ``dt``, commands the valves, logs the tick. It never waits on the network or the disk: requests
+  reach it through a queue, finished results leave through another.
+* **journal** (:class:`Journal`): appends every accepted request and every result to
+  ``STATE_DIR/journal.jsonl`` and fsyncs; a result becomes visible to clients only once durable.
+* **network** (``socketserver.ThreadingTCPServer``, one thread per connection): reads frames,
+  validates, authenticates, answers from the shared state under a short lock.
+
+States: ``idle`` (vented), ``running`` (an experiment), ``resetting`` (vent, wait until at rest;
+``hold`` on abort if configured), ``fault`` (latched, vented, until a ``reset`` request).
+A ``run`` request that arrives while the bench resets (or runs another trial) is queued (one
+deep): the client gets the previous result as soon as its experiment ends and can compute the
+next point while the load comes to rest.
+
+Idempotency: a trial id with a stored result returns that result (same request content; a
+different content with a reused id is a ``conflict``). A trial interrupted by a server crash has
+no result and runs when requested again; a trial aborted because the client went silent
+(``aborted:client_stall``) is stored but re-runs on a new request from the client.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import os
+import queue
+import socket
+import socketserver
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from ..control.pid import PID
+from ..errors import ConfigError
+from . import protocol as pr
+from .drivers import Driver, Reading
+from .safety import BenchLimits, SafetyMonitor
+
+log = logging.getLogger("pamtune.bench.server")
+
+TICK_FIELDS = ["k", "deadline_s", "actual_s", "dt_s", "late_s", "skipped", "state", "trial_id", "setpoint", "y",
+               "age_s", "u", "duty_fill", "duty_exh", "pressure_pa", "safety"]
+LOOPBACK = ("127.0.0.1", "::1", "localhost")
+
+
+class Clock:
+    """The loop's time base: seconds of plant time, ``factor`` times faster than wall time.
+
+    Parameters
+    ----------
+    factor : float
+        Real-time factor (1 on hardware; e.g. 20 for a virtual bench in tests).
+    """
+
+    def __init__(self, factor: float = 1.0):
+        if not (factor > 0 and math.isfinite(factor)):
+            raise ConfigError("--realtime-factor", factor, "a positive number (1 = real time)")
+        self.factor = float(factor)
+        self._m0 = time.monotonic()
+
+    def now(self) -> float:
+        """Current time [s of plant time]."""
+        return (time.monotonic() - self._m0) * self.factor
+
+    def sleep_until(self, t: float) -> None:
+        """Sleep until plant time ``t`` (returns at once if it has passed)."""
+        left = (t - self.now()) / self.factor
+        if left > 0:
+            time.sleep(left)
+
+
+class Journal:
+    """Append-only JSONL journal of requests and results, with a writer thread.
+
+    Parameters
+    ----------
+    path : Path
+        The journal file (created with its folder).
+    on_durable : callable
+        ``on_durable(record)`` after a record is written and fsynced.
+    """
+
+    def __init__(self, path: Path, on_durable: Any):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.on_durable = on_durable
+        self._q: queue.Queue = queue.Queue()
+        self._fh = open(self.path, "a", encoding="utf-8")
+        self._thread = threading.Thread(target=self._run, name="bench-journal", daemon=True)
+        self._thread.start()
+
+    @staticmethod
+    def load(path: Path) -> list[dict[str, Any]]:
+        """All readable records (a torn last line from a crash is skipped with a warning)."""
+        recs: list[dict[str, Any]] = []
+        p = Path(path)
+        if not p.exists():
+            return recs
+        with open(p, encoding="utf-8") as fh:
+            for i, line in enumerate(fh):
+                line = line.strip()
+                if not line:
+                    continue
+                try:
+                    recs.append(json.loads(line))
+                except json.JSONDecodeError:
+                    log.warning("journal %s line %d unreadable (torn write?); skipped", p, i + 1)
+        return recs
+
+    def append(self, rec: Mapping[str, Any]) -> None:
+        """Queue a record for writing (never blocks the caller on the disk)."""
+        self._q.put(dict(rec))
+
+    def _run(self) -> None:
+        while True:
+            rec = self._q.get()
+            if rec is None:
+                return
+            self._fh.write(json.dumps(rec, allow_nan=True) + "\n")
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            try:
+                self.on_durable(rec)
+            except Exception:  # pragma: no cover - defensive
+                log.exception("journal callback failed")
+
+    def close(self) -> None:
+        """Write what is queued, then stop."""
+        self._q.put(None)
+        self._thread.join(timeout=10)
+        self._fh.close()
+
+
+@dataclass
+class Experiment:
+    """The running experiment's state and recording."""
+
+    trial_id: str
+    body: dict[str, Any]
+    digest: str
+    t_start: float
+    pid: PID
+    y0: float = math.nan
+    variation: dict[str, float] = field(default_factory=dict)
+    rec: dict[str, list] = field(default_factory=lambda: {k: [] for k in
+                                 ("t", "setpoint", "y", "u", "duty_fill", "duty_exh", "pressure_pa", "dt", "y_true")})
+    started_wall: float = field(default_factory=time.time)
+
+    def setpoint(self, t_rel: float) -> float:
+        """Piecewise-constant set-point of the profile at ``t_rel``."""
+        v = self.body["profile"][0][1]
+        for t, val in self.body["profile"]:
+            if t <= t_rel + 1e-12:
+                v = val
+            else:
+                break
+        return float(v)
+
+
+def _fnum(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+class BenchServer:
+    """The bench: control loop, journal and request server.
+
+    Parameters
+    ----------
+    params : ParameterSet
+        The system; its ``[bench]`` table sets the limits (:class:`BenchLimits`).
+    driver : Driver
+    host, port : str, int
+        Listening address (``port=0`` picks a free port: read :attr:`address`).
+    secret : bytes, optional
+        Shared secret; required for a non-loopback ``host``.
+    realtime_factor : float
+        Clock speed-up (virtual driver only; hardware must run at 1).
+    state_dir : path
+        Where the journal lives.
+    tick_log : path, optional
+        CSV file of every tick (:data:`TICK_FIELDS`).
+    rate_hz : float, optional
+        Control rate (default ``[bench] rate_hz``, else ``controller.rate_hz``, else 30).
+    """
+
+    def __init__(self, params: Any, driver: Driver, host: str = "127.0.0.1", port: int = 5555,
+                 secret: bytes | None = None, realtime_factor: float = 1.0, state_dir: str | os.PathLike = "bench-state",
+                 tick_log: str | os.PathLike | None = None, rate_hz: float | None = None,
+                 replay_window_s: float = 30.0):
+        if host not in LOOPBACK and not secret:
+            raise ConfigError("--host", host, "127.0.0.1 (loopback) unless a shared secret is given (--secret-file)")
+        if secret is not None and len(secret) < 16:
+            raise ConfigError("secret", f"{len(secret)} bytes", "a shared secret of at least 16 bytes")
+        if driver.name != "virtual" and realtime_factor != 1.0:
+            raise ConfigError("--realtime-factor", realtime_factor, "1.0 with a hardware driver")
+        self.params = params
+        self.driver = driver
+        self.limits = BenchLimits.from_params(params)
+        self.safety = SafetyMonitor(self.limits)
+        b = params.extra.get("bench") or {}
+        rate = float(rate_hz or b.get("rate_hz") or params["controller.rate_hz"] or 30.0)
+        if not (0 < rate <= 10000):
+            raise ConfigError("rate_hz", rate, "a control rate in (0, 10000] Hz")
+        self.Ts = 1.0 / rate
+        self.clock = Clock(realtime_factor)
+        self.secret = secret
+        self.guard = pr.ReplayGuard(secret, replay_window_s) if secret else None
+        self.max_frame = int(b.get("max_frame_bytes", pr.MAX_FRAME_BYTES))
+        self.lock = threading.Lock()
+        self.state = "idle"
+        self.fault_reason: str | None = None
+        self.results: dict[str, dict[str, Any]] = {}
+        self.digests: dict[str, str] = {}
+        self.pending: dict[str, Any] | None = None
+        self.current: Experiment | None = None
+        self._stage: dict[str, dict[str, Any]] = {}  # finished, not yet durable
+        self.counters = {"ticks": 0, "skipped": 0, "max_late_s": 0.0, "experiments": 0, "aborts": 0, "rejected": {},
+                         "requests": 0}
+        self.last_request_wall = time.monotonic()
+        self._cmds: queue.Queue = queue.Queue()
+        self._stop = threading.Event()
+        self._reset_t0 = 0.0
+        self._reset_window: deque = deque()
+        self._hold: tuple[PID, float] | None = None
+        self.state_dir = Path(state_dir)
+        self._recover()
+        self.journal = Journal(self.state_dir / "journal.jsonl", self._durable)
+        for tid in self._interrupted:
+            self.journal.append({"event": "interrupted", "trial_id": tid, "wall": time.time()})
+        self._tick_fh = open(tick_log, "w", newline="") if tick_log else None
+        self._tick_csv = csv.writer(self._tick_fh) if self._tick_fh else None
+        if self._tick_csv:
+            self._tick_csv.writerow(TICK_FIELDS)
+        self._srv = self._make_tcp(host, port)
+        self.address = self._srv.server_address[:2]
+        self._threads: list[threading.Thread] = []
+
+    # ---- persistence ---------------------------------------------------------------------------
+    def _recover(self) -> None:
+        accepted: dict[str, dict] = {}
+        self._interrupted: list[str] = []
+        for rec in Journal.load(self.state_dir / "journal.jsonl"):
+            tid = rec.get("trial_id")
+            if rec.get("event") == "accepted":
+                accepted[tid] = rec
+                self.digests[tid] = rec["digest"]
+            elif rec.get("event") == "result":
+                self.results[tid] = rec["result"]
+                self.digests[tid] = rec["digest"]
+                accepted.pop(tid, None)
+            elif rec.get("event") == "interrupted":
+                accepted.pop(tid, None)
+        self._interrupted = list(accepted)
+        if self.results or self._interrupted:
+            log.info("journal: %d stored results, %d interrupted trials (will re-run on request)",
+                     len(self.results), len(self._interrupted))
+
+    def _durable(self, rec: dict[str, Any]) -> None:
+        if rec.get("event") == "result":
+            with self.lock:
+                self.results[rec["trial_id"]] = rec["result"]
+                self._stage.pop(rec["trial_id"], None)
+
+    # ---- network -------------------------------------------------------------------------------
+    def _make_tcp(self, host: str, port: int) -> socketserver.ThreadingTCPServer:
+        server = self
+
+        class Handler(socketserver.BaseRequestHandler):
+            def handle(self) -> None:  # one connection
+                server._serve_connection(self.request, self.client_address)
+
+        class TCP(socketserver.ThreadingTCPServer):
+            allow_reuse_address = True
+            daemon_threads = True
+            address_family = socket.AF_INET6 if ":" in host else socket.AF_INET
+
+        return TCP((host, int(port)), Handler)
+
+    def _reject(self, code: str, msg: str, peer: Any) -> None:
+        with self.lock:
+            self.counters["rejected"][code] = self.counters["rejected"].get(code, 0) + 1
+        log.warning("bench: rejected message from %s: %s: %s", peer, code, msg)
+
+    def _reply(self, sock: socket.socket, mtype: str, body: dict[str, Any], nonce: str | None) -> None:
+        if nonce is not None:
+            body = {**body, "re": nonce}
+        msg = pr.make_message(mtype, body, self.secret)
+        try:
+            sock.sendall(pr.encode_frame(msg, 1 << 30))
+        except OSError as exc:
+            log.info("bench: reply not sent (%s)", exc)
+
+    def _serve_connection(self, sock: socket.socket, peer: Any) -> None:
+        sock.settimeout(120.0)
+        while not self._stop.is_set():
+            try:
+                header = pr.recv_exact(sock, 4)
+            except (ConnectionError, OSError):
+                return
+            nonce = None
+            try:
+                n = pr.frame_length(header, self.max_frame)
+                try:
+                    data = pr.recv_exact(sock, n)
+                except (ConnectionError, OSError):
+                    return
+                msg = pr.decode_json(data)
+                pr.validate_request(msg)
+                if self.guard is not None:
+                    nonce = self.guard.check(msg)
+                else:
+                    nonce = (msg.get("auth") or {}).get("nonce")
+                body = self._handle(msg["type"], msg["body"])
+                self._reply(sock, "reply", body, nonce)
+            except pr.ProtocolError as exc:
+                self._reject(exc.code, exc.message, peer)
+                self._reply(sock, "error", {"code": exc.code, "message": exc.message}, nonce)
+                if exc.code in ("oversized",):
+                    return  # framing cannot be trusted any more
+            except Exception as exc:  # never let a request take the server down
+                log.exception("bench: internal error handling a request")
+                self._reply(sock, "error", {"code": "internal", "message": str(exc)}, nonce)
+
+    def _trial_state(self, tid: str) -> dict[str, Any] | None:
+        if tid in self.results:
+            return {"ok": True, "state": "done", "result": self.results[tid]}
+        if tid in self._stage:
+            return {"ok": True, "state": "finishing"}
+        if self.current is not None and self.current.trial_id == tid:
+            return {"ok": True, "state": "running"}
+        if self.pending is not None and self.pending["trial_id"] == tid:
+            return {"ok": True, "state": "queued"}
+        return None
+
+    def _handle(self, mtype: str, body: dict[str, Any]) -> dict[str, Any]:
+        with self.lock:
+            self.last_request_wall = time.monotonic()
+            self.counters["requests"] += 1
+            if mtype == "run":
+                return self._handle_run(body)
+            if mtype == "result":
+                st = self._trial_state(body["trial_id"])
+                if st is None:
+                    raise pr.ProtocolError("unknown_trial", f"no trial {body['trial_id']!r} (never submitted, or lost in a server restart: submit it again)")
+                if st["state"] == "done" and st["result"]["status"] == "aborted:client_stall":
+                    return {"ok": True, "state": "retry", "result": st["result"]}
+                return st
+            if mtype in ("status", "heartbeat"):
+                return self._status_body(full=mtype == "status")
+            if mtype == "reset":
+                self._cmds.put(("reset", None))
+                return {"ok": True, "state": self.state, "message": "fault reset requested"}
+            if mtype == "abort":
+                self._cmds.put(("abort", "client_abort"))
+                return {"ok": True, "state": self.state}
+        raise pr.ProtocolError("schema", f"unhandled type {mtype}")  # pragma: no cover
+
+    def _handle_run(self, body: dict[str, Any]) -> dict[str, Any]:
+        tid = body["trial_id"]
+        digest = pr.request_digest(body)
+        known = self.digests.get(tid)
+        if known is not None and known != digest:
+            raise pr.ProtocolError("conflict", f"trial id {tid!r} was used for a different request")
+        st = self._trial_state(tid)
+        if st is not None and not (st["state"] == "done" and st["result"]["status"] == "aborted:client_stall"):
+            return st
+        if self.state == "fault":
+            raise pr.ProtocolError("fault", f"fault latched ({self.fault_reason}); send a reset request after checking the bench")
+        if self.pending is not None:
+            raise pr.ProtocolError("busy", "a trial is already queued")
+        self.results.pop(tid, None)  # a client-stall abort: run it again
+        reason = self.limits.check_request(body)
+        self.digests[tid] = digest
+        self.journal.append({"event": "accepted", "trial_id": tid, "digest": digest, "request": body, "wall": time.time()})
+        if reason is not None:
+            res = {"trial_id": tid, "status": f"aborted:{reason}", "trajectory": {}, "y0": None,
+                   "started_wall": time.time(), "request": body, "variation": {}}
+            self._stage[tid] = res
+            self.journal.append({"event": "result", "trial_id": tid, "digest": digest, "result": res})
+            return {"ok": True, "state": "finishing"}
+        self.pending = dict(body)
+        return {"ok": True, "state": "queued"}
+
+    def _status_body(self, full: bool = False) -> dict[str, Any]:
+        b: dict[str, Any] = {"ok": True, "state": self.state, "fault": self.fault_reason,
+                             "trial": self.current.trial_id if self.current else None,
+                             "queued": self.pending["trial_id"] if self.pending else None}
+        if full:
+            b.update(counters=json.loads(json.dumps(self.counters)), limits=self.limits.to_dict(),
+                     rate_hz=1.0 / self.Ts, realtime_factor=self.clock.factor, driver=self.driver.name,
+                     stored_results=len(self.results))
+        return b
+
+    # ---- control loop ----------------------------------------------------------------------------
+    def _latch(self, reason: str) -> None:
+        self.state = "fault"
+        self.fault_reason = reason
+        self.driver.set_duties(0.0, 1.0)
+        log.error("bench: FAULT latched: %s (valves vented; send 'reset' to clear)", reason)
+
+    def _finish(self, status: str) -> None:
+        ex = self.current
+        assert ex is not None
+        res = {"trial_id": ex.trial_id, "status": status,
+               "trajectory": {k: [_fnum(v) for v in vals] for k, vals in ex.rec.items()},
+               "y0": _fnum(ex.y0), "started_wall": ex.started_wall, "request": ex.body, "variation": ex.variation}
+        with self.lock:
+            self._stage[ex.trial_id] = res
+            self.current = None
+            self.counters["experiments"] += 1
+            if status != "ok":
+                self.counters["aborts"] += 1
+        self.journal.append({"event": "result", "trial_id": ex.trial_id, "digest": ex.digest, "result": res})
+
+    def _start_reset(self, now: float, hold_at: float | None = None) -> None:
+        self.state = "resetting"
+        self._reset_t0 = now
+        self._reset_window.clear()
+        self._hold = None
+        if hold_at is not None and self.limits.on_abort == "hold":
+            g = self.limits.good_gains
+            self._hold = (self._make_pid(g), hold_at)
+        else:
+            self.driver.set_duties(0.0, 1.0)
+
+    def _make_pid(self, g: Mapping[str, float]) -> PID:
+        p = self.params
+        return PID(g["kp"], g["ki"], g["kd"], u_lim=self.limits.duty_max, anti_windup=p["controller.anti_windup"],
+                   derivative=p["controller.derivative"], correction=p["controller.correction"])
+
+    def _abort(self, now: float, reason: str, status: str | None = None) -> None:
+        ex = self.current
+        log.warning("bench: trial %s aborted: %s", ex.trial_id if ex else None, reason)
+        y0 = ex.y0 if ex else math.nan
+        self.driver.set_duties(0.0, 1.0)
+        if ex is not None:
+            self._finish(status or f"aborted:{reason}")
+        if reason in self.limits.latch_on:
+            self._latch(reason)
+        else:
+            holdable = reason not in ("sensor_stall", "sensor_invalid", "driver") and math.isfinite(y0)
+            self._start_reset(now, y0 if holdable else None)
+
+    def _process_commands(self, now: float) -> None:
+        while True:
+            try:
+                cmd, arg = self._cmds.get_nowait()
+            except queue.Empty:
+                return
+            if cmd == "reset" and self.state == "fault":
+                log.warning("bench: fault %s cleared by request; resetting", self.fault_reason)
+                self.fault_reason = None
+                self._start_reset(now)
+            elif cmd == "abort" and self.state == "running":
+                self._abort(now, arg)
+
+    def _tick(self, now: float, dt: float, r: Reading) -> tuple[float, float, float, float, str]:
+        """One tick of the state machine; returns (setpoint, u, duty_fill, duty_exh, safety)."""
+        self._process_commands(now)
+        sp, u, df, de, safety = math.nan, 0.0, 0.0, 1.0, ""
+        with self.lock:
+            idle_s = time.monotonic() - self.last_request_wall
+        if self.state == "idle" and self.pending is not None:
+            with self.lock:
+                body, self.pending = self.pending, None
+                g = body["gains"]
+                self.current = Experiment(body["trial_id"], body, pr.request_digest(body), now, self._make_pid(g))
+                self.last_request_wall = time.monotonic()
+                idle_s = 0.0
+            self.current.variation = self.driver.begin_experiment()
+            self.current.y0 = r.value
+            self.safety.reset()
+            self.state = "running"
+        if self.state == "running":
+            ex = self.current
+            trip = self.safety.check(r.value, r.age_s, r.ok, idle_s, True)
+            if trip is not None:
+                safety = trip
+                self._abort(now, trip)
+            else:
+                t_rel = now - ex.t_start
+                sp = ex.setpoint(t_rel)
+                u = ex.pid.update(sp, r.value, dt)
+                df, de = max(u, 0.0), max(-u, 0.0)
+                self.driver.set_duties(df, de)
+                rec = ex.rec
+                for k, v in (("t", t_rel), ("setpoint", sp), ("y", r.value), ("u", u), ("duty_fill", df),
+                             ("duty_exh", de), ("pressure_pa", r.pressure_pa), ("dt", dt), ("y_true", r.y_true)):
+                    rec[k].append(v)
+                if t_rel >= ex.body["duration_s"] - 1e-9:
+                    self._finish("ok")
+                    self._start_reset(now)
+                    de = 1.0
+                    df = 0.0
+        elif self.state == "resetting":
+            trip = self.safety.check(r.value, r.age_s, r.ok, 0.0, False)
+            if trip is not None:
+                safety = trip
+                self._latch(trip)
+            else:
+                if self._hold is not None:
+                    pid, target = self._hold
+                    sp = target
+                    u = pid.update(target, r.value, dt)
+                    df, de = max(u, 0.0), max(-u, 0.0)
+                    self.driver.set_duties(df, de)
+                w = self._reset_window
+                w.append((now, r.value))
+                while w and w[0][0] < now - self.limits.rest_window_s:
+                    w.popleft()
+                el = now - self._reset_t0
+                span = max(v for _, v in w) - min(v for _, v in w)
+                full = w[-1][0] - w[0][0] >= self.limits.rest_window_s - 1.5 * self.Ts
+                if el >= self.limits.reset_min_s and full and span <= self.limits.rest_band:
+                    self._hold = None
+                    self.driver.set_duties(0.0, 1.0)
+                    self.state = "idle"
+                elif el >= self.limits.reset_max_s:
+                    safety = "not_at_rest"
+                    self._latch("not_at_rest")
+        if self.state in ("idle", "fault"):
+            self.driver.set_duties(0.0, 1.0)
+            df, de, u = 0.0, 1.0, 0.0
+        return sp, u, df, de, safety
+
+    def _loop(self) -> None:
+        clock, Ts = self.clock, self.Ts
+        t0 = clock.now()
+        self.driver.start(t0)
+        self.driver.set_duties(0.0, 1.0)
+        last = t0
+        k = 0
+        last_flush = time.monotonic()
+        skipped = 0
+        while not self._stop.is_set():
+            deadline = t0 + k * Ts
+            clock.sleep_until(deadline)
+            now = clock.now()
+            dt = now - last
+            last = now
+            state_before = self.state
+            tid = self.current.trial_id if self.current else ""
+            try:
+                self.driver.advance(now)
+                r = self.driver.read(now)
+                sp, u, df, de, safety = self._tick(now, dt, r)
+            except Exception as exc:
+                log.exception("bench: driver/control failure")
+                r = Reading(math.nan, math.inf, False)
+                sp, u, df, de, safety = math.nan, 0.0, 0.0, 1.0, "driver"
+                try:
+                    if self.current is not None:
+                        self._finish("fault")
+                    self.driver.set_duties(0.0, 1.0)
+                finally:
+                    self._latch(f"driver: {exc}")
+            late = now - deadline
+            c = self.counters
+            c["ticks"] += 1
+            c["max_late_s"] = max(c["max_late_s"], late)
+            if self._tick_csv is not None:
+                self._tick_csv.writerow([k, f"{deadline:.6f}", f"{now:.6f}", f"{dt:.6f}", f"{late:.6f}", skipped,
+                                         state_before, tid or (self.current.trial_id if self.current else ""),
+                                         f"{sp:.6g}", f"{r.value:.6g}", f"{r.age_s:.6g}", f"{u:.6g}", f"{df:.6g}",
+                                         f"{de:.6g}", f"{r.pressure_pa:.6g}", safety])
+                if time.monotonic() - last_flush > 0.5:
+                    self._tick_fh.flush()
+                    last_flush = time.monotonic()
+            k += 1
+            behind = int(math.floor((clock.now() - t0) / Ts)) + 1 - k
+            skipped = 0
+            if behind > 0:  # overrun: skip the missed deadlines, count them
+                skipped = behind
+                c["skipped"] += behind
+                k += behind
+        self.driver.set_duties(0.0, 1.0)
+
+    # ---- lifecycle -----------------------------------------------------------------------------
+    def start(self) -> None:
+        """Start the control loop and the request server (non-blocking)."""
+        t1 = threading.Thread(target=self._loop, name="bench-control", daemon=True)
+        t1.start()
+        t2 = threading.Thread(target=self._srv.serve_forever, kwargs={"poll_interval": 0.1}, name="bench-net", daemon=True)
+        t2.start()
+        self._threads = [t1, t2]
+
+    def stop(self) -> None:
+        """Stop everything, vent, flush the journal and the tick log."""
+        self._stop.set()
+        self._srv.shutdown()
+        self._srv.server_close()
+        for t in self._threads:
+            t.join(timeout=5)
+        try:
+            self.driver.close()
+        finally:
+            self.journal.close()
+            if self._tick_fh:
+                self._tick_fh.close()
+
+
+def read_secret(path: str | os.PathLike) -> bytes:
+    """Read a shared secret file (whitespace stripped; at least 16 bytes)."""
+    try:
+        data = Path(path).read_bytes().strip()
+    except OSError as exc:
+        raise ConfigError("--secret-file", str(path), f"a readable file ({exc.strerror})") from None
+    if len(data) < 16:
+        raise ConfigError("--secret-file", str(path), "a secret of at least 16 bytes")
+    return data
+
+
+__all__ = ["BenchServer", "Clock", "Journal", "TICK_FIELDS", "read_secret"]

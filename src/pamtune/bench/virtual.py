@@ -1,0 +1,129 @@
+"""The virtual bench plant: one lane of the simulator's physics, advanced in real time (or faster).
+
+:func:`advance_lane` is a small numba function that steps lane 0 of a work matrix ``W`` (the
+simulator's layout, :mod:`pamtune.sim.kernel`) by ``k`` physics steps of ``dt`` with given valve
+duties, calling :func:`pamtune.sim.kernel.lane_plant` (PWM, valves, muscle, load, health): the
+virtual bench and the simulator share one definition of every equation. :class:`VirtualPlant`
+wraps it: parameters from :func:`pamtune.sim.pack.pack`, initial state from
+:func:`pamtune.sim.kernel.lane_init`, run-to-run variation applied to the parameter rows.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ..params import ParameterSet
+from ..sim import kernel as K
+from ..sim.pack import options, pack
+
+_advance = None
+
+
+def _compile() -> Any:
+    global _advance
+    if _advance is None:
+        import numba
+
+        plant = K.lane_plant
+
+        @numba.njit(cache=True, error_model="numpy")
+        def advance(W, t, dt, k, duty_fill, duty_exh, method, law):  # pragma: no cover - compiled
+            W[K.S_DF, 0] = duty_fill
+            W[K.S_DE, 0] = duty_exh
+            for s in range(k):
+                plant(W, 0, t + s * dt, dt, method, law, False, -1)
+            return t + k * dt
+
+        _advance = advance
+    return _advance
+
+
+def advance_lane(W: np.ndarray, t: float, dt: float, k: int, duty_fill: float, duty_exh: float,
+                 method: int, law: int) -> float:
+    """Advance lane 0 of ``W`` by ``k`` steps of ``dt`` at fixed duties; returns the new time.
+
+    Parameters
+    ----------
+    W : ndarray
+        ``(N_ROWS, 1)`` work matrix (parameter rows then state rows, :mod:`pamtune.sim.kernel`).
+    t, dt : float
+        Current plant time and physics step [s].
+    k : int
+        Number of steps.
+    duty_fill, duty_exh : float
+        PWM duties of the fill and exhaust valves, in [0, 1].
+    method, law : int
+        Integration method and valve law codes (:func:`pamtune.sim.pack.options`).
+    """
+    return float(_compile()(W, float(t), float(dt), int(k), float(duty_fill), float(duty_exh), int(method), int(law)))
+
+
+class VirtualPlant:
+    """One simulated muscle + valves + load, advanced on demand.
+
+    Parameters
+    ----------
+    params : ParameterSet
+        The system (a ``[controller]`` table is ignored: the bench's PID runs outside).
+    """
+
+    def __init__(self, params: ParameterSet):
+        self.params = params
+        self.P0 = pack(params, n=1)[0]
+        opts, dt = options(params)
+        self.dt = dt
+        self.method = int(opts[K.OPT_METHOD])
+        self.law = int(opts[K.OPT_LAW])
+        self.W = np.zeros((K.N_ROWS, 1))
+        self.t = 0.0
+        self.duties = (0.0, 0.0)
+        self.reset_state()
+
+    def reset_state(self, start_offset: float = 0.0) -> None:
+        """Put the plant at rest at its initial position (plus ``start_offset`` in output units)."""
+        P = self.P0.copy()
+        if start_offset:
+            from ..sim.equilibrium import holding_gas_mass
+            q0 = P[K.I_Q0] + start_offset / P[K.I_SCALE]
+            P[K.I_Q0] = q0
+            P[K.I_M0] = holding_gas_mass(P, float(q0))
+        self.W[:K.N_PARAMS, 0] = P
+        R = np.zeros(1, dtype=np.uint64)
+        buf = np.zeros((1, 1))
+        K.lane_init(self.W, R, buf, 0, np.uint64(1))
+
+    def vary(self, supply_factor: float = 1.0, friction_factor: float = 1.0) -> None:
+        """Apply run-to-run variation to the parameter rows (relative to the nominal set)."""
+        self.W[K.I_PSUP, 0] = self.P0[K.I_PSUP] * supply_factor
+        self.W[K.I_C, 0] = self.P0[K.I_C] * friction_factor
+        self.W[K.I_CQ, 0] = self.P0[K.I_CQ] * friction_factor
+
+    def set_duties(self, fill: float, exhaust: float) -> None:
+        """Valve commands from now on."""
+        self.duties = (min(max(float(fill), 0.0), 1.0), min(max(float(exhaust), 0.0), 1.0))
+
+    def advance_to(self, t_target: float) -> None:
+        """Step the physics (at ``dt``) until the plant time reaches ``t_target``."""
+        k = int(math.floor((t_target - self.t) / self.dt + 1e-9))
+        if k > 0:
+            self.t = advance_lane(self.W, self.t, self.dt, k, self.duties[0], self.duties[1], self.method, self.law)
+
+    @property
+    def y(self) -> float:
+        """True output (m, or deg for the arm)."""
+        return float(self.W[K.S_Q, 0] * self.W[K.I_SCALE, 0])
+
+    @property
+    def pressure_pa(self) -> float:
+        """Gauge pressure of the muscle [Pa]."""
+        return float(self.W[K.S_PG, 0])
+
+    @property
+    def healthy(self) -> bool:
+        """False once the state diverged or the muscle left its geometry."""
+        return int(self.W[K.S_STATUS, 0]) < K.STATUS_DIVERGED
+
+
+__all__ = ["advance_lane", "VirtualPlant"]
