@@ -1,6 +1,6 @@
 """Marks a physics function as compilable into the simulator kernels.
 
-``@physics`` registers the function with numba (``register_jitable``, inlined into its caller):
+``@physics`` registers the function with numba (``register_jitable``; LLVM inlines it into the kernel. IR-level ``inline="always"`` made the first compile take 136 s instead of 4 s, for no speed gain):
 in Python the function stays a plain function (it works on NumPy arrays through the ufuncs it
 uses); when a numba-compiled kernel calls it, numba compiles it into the kernel. A GPU backend
 (numba.cuda) can compile the same functions, so the physics is written once.
@@ -18,8 +18,7 @@ except ImportError:  # pragma: no cover - numba is a declared dependency
 
 
 def physics(fn: F) -> F:
-    """Register ``fn`` for inlining into compiled kernels; return it unchanged."""
+    """Register ``fn`` for compiled kernels; return it unchanged."""
     if register_jitable is not None:
-        # a fresh options dict per function: register_jitable pops 'inline' from the dict it is given
-        register_jitable(inline="always")(fn)
+        register_jitable(fn)
     return fn

@@ -37,18 +37,22 @@ def pwm_step(q, on, duty, f_mod, dt):
     -------
     (float, float)
         The new charge and output state.
+
+    Notes
+    -----
+    Written without branches (conditions become 0/1 factors) so that the simulator's lane loop
+    vectorises.
     """
     d = min(max(duty, 0.0), 1.0)
-    if d <= DUTY_EPS:
-        return 0.0, 0.0
-    if d >= 1.0 - DUTY_EPS:
-        return 0.0, 1.0
-    rate = f_mod / d if on > 0.5 else f_mod / (1.0 - d)
+    # eq. 6.9 (on) and 6.10 (off) charging rates
+    rate = on * (f_mod / max(d, DUTY_EPS)) + (1.0 - on) * (f_mod / max(1.0 - d, DUTY_EPS))
     q = q + rate * dt
-    if q >= 1.0:
-        q = q - 1.0
-        on = 1.0 - on
-    return q, on
+    full = (q >= 1.0) * 1.0
+    q = q - full
+    on = on + full * (1.0 - 2.0 * on)
+    # duty 0 and 1: hold off / on
+    modulating = (d > DUTY_EPS) * (d < 1.0 - DUTY_EPS) * 1.0
+    return q * modulating, on * modulating + (d >= 1.0 - DUTY_EPS) * 1.0
 
 
 @physics
@@ -56,9 +60,5 @@ def valve_opening_step(a, on, switching_time, dt):
     """First-order opening of a valve towards its command ``on`` with time constant
     ``switching_time`` [s] (0 = instantaneous). The MHJ10's switching time is not verified:
     it is a parameter (default 1 ms)."""
-    if switching_time <= 0.0:
-        return on
-    k = dt / switching_time
-    if k > 1.0:
-        k = 1.0
+    k = min(dt / max(switching_time, 1e-300), 1.0)
     return a + (on - a) * k

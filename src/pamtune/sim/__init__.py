@@ -28,7 +28,7 @@ from ..params import ParameterSet, load_params
 from . import kernel as K
 from .backends import default_backend, get_backend
 from .equilibrium import static_equilibrium
-from .pack import options, pack
+from . import pack as _packing
 
 __all__ = ["simulate", "simulate_batch", "BatchResult", "SimulationResult", "static_equilibrium",
            "as_params", "STATUS_NAMES"]
@@ -248,9 +248,9 @@ def simulate_batch(params: ParameterSet | str | Mapping[str, Any] = "thesis-tabl
     if obj is not None and obj.needs_trajectory and not record:
         record = True
     rec_every = 10 if record is True else int(record or 0)
-    P = pack(p, all_inputs, n=n, initial_y=initial_y, cap=np.inf if cap is None else cap)
+    P = _packing.pack(p, all_inputs, n=n, initial_y=initial_y, cap=np.inf if cap is None else cap)
     nb = P.shape[0]
-    opts, dt = options(p, record_every=rec_every, stop_on_cross=stop_on_cross, cap_metric=cap_metric,
+    opts, dt = _packing.options(p, record_every=rec_every, stop_on_cross=stop_on_cross, cap_metric=cap_metric,
                        duration_s=duration_s, dt_s=dt_s, method=method)
     base_seed = int(p["sensor.seed"] if seed is None else seed)
     seeds = _instance_seeds(base_seed, nb)

@@ -135,7 +135,7 @@ def derivatives(q, qd, m, a_fill, a_exh, W, i, law):
     T = tension(P - patm, l, -rq * qd, L, n, W[I_L_REST, i], W[I_KB, i], W[I_C, i])
     qdd = acceleration(T, q, qd, W[I_M, i], rq, W[I_KQ, i], W[I_QS, i], W[I_CQ, i], W[I_G, i])
     psup_g = W[I_PSUP, i]
-    dp_ref = psup_g if psup_g > 0.0 else 1.0
+    dp_ref = max(psup_g, 1.0)  # eq 6.6 reference difference (guarded for a zero supply)
     C = W[I_VC, i]
     b = W[I_VB, i]
     Tg = W[I_T, i]
