@@ -509,9 +509,10 @@ def tune(params: Any = "thesis-table1", objective: Any = "iae", optimizer: str =
 
     p = as_params(params)
     if evaluator is None:
-        names = list(bounds) if isinstance(bounds, Mapping) else ["kp", "ki", "kd"]
-        if isinstance(bounds, str):
-            names = parse_bounds(bounds)[0]
+        if isinstance(bounds, (Mapping, str)):
+            names = parse_bounds(bounds)[0]  # ConfigError naming bounds.NAME for a bad entry
+        else:
+            names = ["kp", "ki", "kd"]
         spec = NoiseSpec.from_any(noise)
         if spec is not None and spec.active and "seed" not in (noise if isinstance(noise, Mapping) else {}) \
                 and not isinstance(noise, NoiseSpec):
