@@ -81,11 +81,11 @@ class SweepMap:
         for name, c in self.coords.items():
             if name in fixed:
                 j = int(np.argmin(np.abs(c - float(fixed[name]))))
-                if not math.isclose(c[j], float(fixed[name]), rel_tol=1e-9, abs_tol=1e-12):
-                    tol = np.min(np.abs(np.diff(c))) / 2 if c.size > 1 else 0
-                    if abs(c[j] - float(fixed[name])) > tol:
-                        raise ConfigError(f"--slice {name}", fixed[name],
-                                          f"a value on the axis ({c[0]:g} .. {c[-1]:g}, {c.size} points)")
+                spacing = float(np.min(np.abs(np.diff(c)))) if c.size > 1 else max(1.0, abs(float(c[0])))
+                if abs(c[j] - float(fixed[name])) > 1e-6 * spacing:
+                    near = ", ".join(f"{v:g}" for v in c[max(0, j - 1):j + 2])
+                    raise ConfigError(f"--slice {name}", fixed[name],
+                                      f"a value on the axis ({c[0]:g} .. {c[-1]:g}, {c.size} points; nearest: {near})")
                 idx.append(j)
                 consts[name] = float(c[j])
             else:
@@ -171,8 +171,7 @@ class SweepMap:
             ax = axs[k // ncol][k % ncol]
             v = m.values if m.axes.index(x) == 0 else m.values.T
             vv = np.where(np.isfinite(v) & ((v > 0) if log else True), v, np.nan)
-            cmap = matplotlib.colormaps["viridis"].copy()
-            cmap.set_bad("lightgrey")
+            cmap = matplotlib.colormaps["viridis"].with_extremes(bad="lightgrey")
             mesh = ax.pcolormesh(_edges(m.coords[x]), _edges(m.coords[y]), vv.T, norm=norm, cmap=cmap,
                                  shading="flat", rasterized=True)
             opt = m.optimum()
