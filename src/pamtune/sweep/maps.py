@@ -3,7 +3,6 @@ heatmap of the thesis's fig. 41 with the grid optimum and an optimiser's points 
 from __future__ import annotations
 
 import csv
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
