@@ -213,7 +213,7 @@ def test_sensor_noise_independent_of_batch_position(params):
 
     if not _simulate_batch_takes_seeds():
         pytest.skip("pamtune.simulate_batch has no per-instance seeds= yet: sensor noise depends "
-                    "on the trial ids of the whole call (docs/tuning.md)")
+                    "on the trial ids of the whole call (docs/studies.md)")
     X = np.array([[800.0, 100.0, 16.0], [600.0, 300.0, 10.0]])
     ev = SimEvaluator(params, "iae", noise=NoiseSpec(sensor_std=0.0005, seed=1))
     a = ev.evaluate(X, ["i0", "i1"])

@@ -36,7 +36,7 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "tune", help="tune PID gains against an objective (simulation or bench), resumable",
         description="Tune controller gains against an objective in a persistent Optuna study "
-        "(resumable after a crash: rerun the same command). See docs/tuning.md.")
+        "(resumable after a crash: rerun the same command). See docs/studies.md.")
     p.add_argument("config", nargs="?", default="thesis-table1",
                    help="TOML config path or named parameter set (default thesis-table1)")
     p.add_argument("--objective", help="iae | itae | ise | direct | rise_time | ... (default iae)")

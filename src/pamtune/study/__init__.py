@@ -15,7 +15,7 @@ The common case::
 * Storage: :mod:`pamtune.study.storage` (Optuna RDB on SQLite by default; in memory with
   ``storage=None``).
 
-See docs/tuning.md.
+See docs/studies.md.
 """
 from __future__ import annotations
 

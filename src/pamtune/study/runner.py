@@ -1,6 +1,6 @@
 """The tuning loop: ask -> evaluate -> persist -> tell, with resume by replay.
 
-Resume semantics (see docs/tuning.md):
+Resume semantics (see docs/studies.md):
 
 * Every finished evaluation is written to the storage as soon as its batch returns, before the
   optimiser is told; nothing else is written per evaluation, so after a SIGKILL at any moment the
