@@ -51,8 +51,9 @@ def test_grid_ranges_lists_constants():
 def test_bad_grid_specs(spec, field, words):
     with pytest.raises(ConfigError) as e:
         parse_grid(spec)
-    assert e.value.field == field
-    assert words in str(e.value)
+    assert e.value.field == field                     # names the field,
+    assert e.value.value is not None and repr(e.value.value) in str(e.value)   # the value
+    assert words in e.value.allowed                   # and what is allowed
 
 
 def test_force_lifts_the_limit():
