@@ -233,3 +233,18 @@ def test_cli_sweep_and_plot(tmp_path):
     for cmd in ("sweep", "plot", "schedule"):
         r = _cli(cmd, "--help")
         assert r.returncode == 0 and "--json" in r.stdout
+
+
+def test_coarse_map_figure_marks_and_optimum(p, tmp_path):
+    from pamtune.sweep import coarse_map_figure
+    f = coarse_map_figure(p, kp=(0, 1000, 5), ki=(0, 600, 3), kd=1.0, out_dir=tmp_path / "fig",
+                          mark={"swoa": (500.0, 100.0), "far": {"kp": 9000.0, "ki": 1.0}})
+    assert f.map.shape == (5, 3) and f.simulations == 15
+    np.testing.assert_array_equal(f.map.coords["kp"], [0, 250, 500, 750, 1000])
+    direct = _direct(p, parse_grid("kp=0:1000:250,ki=0:600:300,kd=1"))[0]
+    i = np.unravel_index(np.nanargmin(direct), direct.shape)
+    assert f.optimum == {"cost": direct[i], "kp": [0, 250, 500, 750, 1000][i[0]], "ki": [0, 300, 600][i[1]]}
+    assert f.path.endswith("map_iae.png") and (tmp_path / "fig" / "map_iae.png").stat().st_size > 5000
+    with pytest.raises(ConfigError) as e:
+        coarse_map_figure(p, kp=(10, 0, 5), out_dir=tmp_path)
+    assert e.value.field == "kp"

@@ -13,7 +13,7 @@ from ..errors import ConfigError, DataError
 from ..params import ParameterSet
 from .store import optimum_of
 
-__all__ = ["SweepMap", "open_map", "coarse_map", "read_points_csv", "parse_assignments", "load_study_points"]
+__all__ = ["SweepMap", "open_map", "coarse_map", "coarse_map_figure", "MapFigure", "read_points_csv", "parse_assignments", "load_study_points"]
 
 
 @dataclass
@@ -104,7 +104,8 @@ class SweepMap:
 
     # ------------------------------------------------------------------ plotting
     def plot(self, path: str | None = None, *, points: Any = None, recommended: Any = None, log: bool = False,
-             x: str | None = None, y: str | None = None, title: str | None = None, max_panels: int = 12):
+             x: str | None = None, y: str | None = None, title: str | None = None, max_panels: int = 12,
+             marks: Mapping[str, Any] | None = None):
         """Heatmap of the objective over two axes (fig. 41) with the grid optimum marked.
 
         Parameters
@@ -122,6 +123,10 @@ class SweepMap:
             Axis names for the horizontal and vertical direction (default: the first two axes).
             A third swept axis becomes a grid of panels, one per value (at most ``max_panels``,
             evenly picked); more axes need :meth:`slice` first.
+        marks : mapping, optional
+            Labelled points, ``{"swoa": (kp, ki), "sa": {"kp": .., "ki": ..}}``: one marker and
+            legend entry each (a tuple's first two entries are the x and y axes' values). A
+            point outside the map's range is listed in the legend as outside.
 
         Returns
         -------
@@ -190,6 +195,12 @@ class SweepMap:
             rec = _as_points(recommended, x, y)
             if rec is not None and len(rec):
                 ax.plot(rec[:, 0], rec[:, 1], "^", ms=9, color="black", mec="white", mew=0.8, label="recommended")
+            for j, (lab, pt) in enumerate((marks or {}).items()):
+                xy = _as_points(pt if isinstance(pt, Mapping) else np.asarray(pt, float)[:2], x, y)[0]
+                xe, ye = _edges(m.coords[x])[[0, -1]], _edges(m.coords[y])[[0, -1]]
+                inside = xe[0] <= xy[0] <= xe[1] and ye[0] <= xy[1] <= ye[1]
+                ax.plot(xy[0], xy[1], _MARKERS[j % len(_MARKERS)], ms=10, color=f"C{(j + 1) % 10}", mec="white",
+                        mew=1.0, label=f"{lab} ({x}={xy[0]:.4g}, {y}={xy[1]:.4g})" + ("" if inside else ": outside"))
             ax.set_xlim(_edges(m.coords[x])[[0, -1]])
             ax.set_ylim(_edges(m.coords[y])[[0, -1]])
             ax.set_xlabel(x)
@@ -228,6 +239,9 @@ class SweepMap:
             fig.savefig(path, dpi=130)
             plt.close(fig)
         return fig
+
+
+_MARKERS = ("^", "s", "D", "v", "P", "X", "h", "<", ">")
 
 
 def _default_title(m: SweepMap) -> str:
@@ -328,6 +342,79 @@ def coarse_map(params: ParameterSet | str, *, kp: Any = "0:1000:50", ki: Any = "
         status[sl] = out[1]
     return SweepMap(values, grid.coords(), objective, status, {a.name: a.values[0] for a in grid.constants},
                     meta={"grid_spec": grid.spec, "config_name": p.name, "cap": cap})
+
+
+@dataclass
+class MapFigure:
+    """What :func:`coarse_map_figure` made: the figure's path, the grid optimum, the map, the time."""
+
+    path: str
+    optimum: dict[str, Any]
+    map: SweepMap
+    wall_s: float
+    simulations: int
+
+
+def _axis_values(name: str, v: Any) -> Any:
+    """``(lo, hi, n)`` tuple -> ``n`` evenly spaced values; strings, arrays, lists, scalars unchanged."""
+    if isinstance(v, tuple) and len(v) == 3 and isinstance(v[2], (int, np.integer)) and not isinstance(v[2], bool):
+        lo, hi, n = float(v[0]), float(v[1]), int(v[2])
+        if n < 1 or not hi >= lo:
+            raise ConfigError(name, v, "(lo, hi, n) with hi >= lo and n >= 1 points")
+        return np.linspace(lo, hi, n)
+    return v
+
+
+def coarse_map_figure(params: ParameterSet | str, *, objective: str = "iae", kp: Any = (0.0, 4000.0, 41),
+                      ki: Any = (0.0, 4000.0, 41), kd: Any = 1.0, out_dir: str | Path = ".",
+                      name: str | None = None, mark: Mapping[str, Any] | None = None, log: bool = True,
+                      cap: float | None = None, threads: int | None = None, title: str | None = None,
+                      **other: Any) -> MapFigure:
+    """Compute a coarse map, draw it with labelled gains marked, save it; for the demo and reports.
+
+    Parameters
+    ----------
+    params : ParameterSet or str
+        The system.
+    objective : str
+        Objective name.
+    kp, ki, kd : tuple (lo, hi, n), str, array-like or float
+        ``(lo, hi, n)``: ``n`` evenly spaced values from lo to hi (both included);
+        ``"lo:hi:step"``; a list/array of values; or a scalar (a constant). Default: 41 x 41
+        points on 0-4000 for kp and ki, kd = 1.
+    out_dir : str or Path
+        Folder of the figure (created).
+    name : str, optional
+        File name (default ``map_<objective>.png``).
+    mark : mapping, optional
+        Labelled gains to mark, ``{"swoa": (kp, ki), "sa": {"kp": .., "ki": ..}}``.
+    log : bool
+        Logarithmic colour scale.
+    cap, threads
+        As in :func:`coarse_map`.
+    title : str, optional
+        Figure title (default names the objective, the constants and the grid size).
+    **other
+        Further axes or constants (``setpoint=0.02``).
+
+    Returns
+    -------
+    MapFigure
+        ``path`` of the PNG, ``optimum`` (``{"cost", "kp", "ki", ...}`` without the index), the
+        :class:`SweepMap`, the wall time and the number of simulations.
+    """
+    import time
+    t0 = time.perf_counter()
+    axes = {"kp": _axis_values("kp", kp), "ki": _axis_values("ki", ki), "kd": _axis_values("kd", kd)}
+    axes.update({k: _axis_values(k, v) for k, v in other.items()})
+    m = coarse_map(params, objective=objective, cap=cap, threads=threads, **axes)
+    d = Path(out_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    path = d / (name or f"map_{objective}.png")
+    size = "x".join(str(n) for n in m.shape)
+    m.plot(str(path), marks=mark, log=log, title=title or f"{_default_title(m)} ({size} grid)")
+    opt = {k: v for k, v in m.optimum().items() if k != "index"}
+    return MapFigure(str(path), opt, m, time.perf_counter() - t0, int(m.values.size))
 
 
 def read_points_csv(path: str | Path) -> dict[str, np.ndarray]:
