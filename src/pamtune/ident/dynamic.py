@@ -22,8 +22,23 @@ Stages (every stage is *batched*: one simulator call per population / Jacobian /
 2. **local**: a batched Levenberg-Marquardt started from the ``n_starts`` best candidates, all
    starts advanced together: per iteration one call computes every start's central-difference
    Jacobian (``2 p`` perturbed candidates each) and one call tries several damping factors;
-3. **uncertainty**: standard errors from the Jacobian at the optimum,
-   ``cov = s^2 (J^T J)^-1`` with ``s^2`` the reduced chi-square of the weighted residuals.
+3. **uncertainty** (two more calls): ``stderr`` combines two parts in quadrature:
+
+   * ``stderr_hac``: the Jacobian sandwich ``(J^T J)^-1 S (J^T J)^-1`` with ``S`` the
+     Newey-West (Bartlett, lag ``hac_lag_s``, default three PWM periods) estimate of
+     ``cov(J^T r)``: the residuals of a closed-loop PWM re-simulation are correlated in time,
+     so the textbook ``s^2 (J^T J)^-1`` (kept as ``stderr_iid``) is too small;
+   * ``stderr_roughness``: PWM switching instants are quantised to the simulation step, so the
+     cost is a smooth trend plus a jitter that moves with every parameter and holds spurious
+     local minima. The jitter ``delta`` is the RMS deviation of the cost from a quadratic fitted
+     to a Latin-hypercube cloud around the optimum; the optimum can lie anywhere the trend is
+     within ``delta`` of its minimum, ``sqrt(2 delta (J^T J)^-1_jj)`` along parameter ``j``.
+     This is a conservative bound, not a Gaussian 1-sigma.
+
+   Measured (benchmarks/bench_fit_dynamic.py): the critical pressure ratio ``b`` is the weakly
+   identifiable parameter (it only acts in subsonic flow); recordings with down-steps
+   (exhausting towards atmosphere, deep in subsonic flow) as well as up-steps identify it
+   several times better than up-steps alone.
 
 Residuals are the simulated sensor reading (``y_measured`` of the noise-free re-simulation:
 sampled at the controller rate, delayed as the sensor) minus the recorded position on the
@@ -618,6 +633,16 @@ class _Problem:
         return np.array([(theta[j] * (np.log(self.hi[j]) - np.log(self.lo[j]))) if s == "log"
                          else (self.hi[j] - self.lo[j]) for j, s in enumerate(self.scale)])
 
+    def segment_lengths(self) -> list[int]:
+        """Lengths of the contiguous residual segments (per experiment: position, then pressure),
+        in the order of :meth:`residuals`."""
+        out = []
+        for m in self.masks:
+            out.append(int(m.sum()))
+            if self.use_pressure:
+                out.append(int(m.sum()))
+        return out
+
     @property
     def n_residuals(self) -> int:
         n = sum(int(m.sum()) for m in self.masks)
@@ -698,6 +723,68 @@ class _Problem:
         return R, cost
 
 
+def _hac_meat(J: np.ndarray, R: np.ndarray, segments: Sequence[int], lag: int) -> np.ndarray:
+    """Newey-West (Bartlett-kernel) estimate of ``cov(J^T R)`` for residuals that are correlated
+    in time within each segment (and independent between segments).
+
+    ``sum_seg sum_{|l| <= lag} (1 - |l|/(lag+1)) sum_t g_t g_{t+l}^T`` with ``g_t = J_t r_t``; with
+    ``lag = 0`` it is ``sum_t r_t^2 J_t J_t^T`` (White's heteroscedasticity-robust estimate).
+    The dof correction ``N/(N-p)`` is applied.
+    """
+    N, p = J.shape
+    G = J * R[:, None]
+    S = np.zeros((p, p))
+    i0 = 0
+    for n in segments:
+        g = G[i0:i0 + n]
+        i0 += n
+        S += g.T @ g
+        for l in range(1, min(lag, n - 1) + 1):
+            w = 1.0 - l / (lag + 1.0)
+            c = g[l:].T @ g[:-l]
+            S += w * (c + c.T)
+    return S * N / max(N - p, 1)
+
+
+#: Half-width of the roughness probe box as a fraction of ``fd_step``.
+ROUGH_BOX = 0.1
+
+
+def _roughness_stderr(pr: _Problem, x: np.ndarray, J: np.ndarray, h: float, n: int,
+                      seed: int) -> tuple[np.ndarray, float]:
+    """Uncertainty of the optimum from the roughness of the cost (unit-cube coordinates).
+
+    The cost is evaluated at ``n`` Latin-hypercube points in the box ``x +- h`` (one simulator
+    call) and a full quadratic is fitted to them by least squares; the RMS deviation of the
+    costs from that quadratic is the jitter ``delta`` (cost units) that PWM switching adds to
+    the smooth trend. A minimiser of trend + jitter can end anywhere the trend is within
+    ``delta`` of its minimum: ``dx^T H dx / 2 <= delta`` with the Gauss-Newton Hessian
+    ``H = J^T J``, whose extent along coordinate ``j`` is ``sqrt(2 delta (H^-1)_jj)``.
+
+    Returns
+    -------
+    (ndarray, float)
+        Per-coordinate half-widths in ``x`` and ``delta``.
+    """
+    from scipy.stats import qmc
+
+    p = x.size
+    U = qmc.LatinHypercube(d=p, seed=np.random.default_rng(seed + 7)).random(n)
+    X = np.clip(x[None] + (2.0 * U - 1.0) * h, 0.0, 1.0)
+    _, c = pr.evaluate(X)
+    ok = np.isfinite(c)
+    D = X[ok] - x[None]
+    cols = [np.ones(D.shape[0])] + [D[:, j] for j in range(p)]
+    cols += [D[:, i] * D[:, j] for i in range(p) for j in range(i, p)]
+    A = np.column_stack(cols)
+    if D.shape[0] <= A.shape[1]:
+        return np.full(p, np.nan), math.nan
+    coef, *_ = np.linalg.lstsq(A, c[ok], rcond=None)
+    delta = float(np.sqrt(np.sum((c[ok] - A @ coef) ** 2) / (D.shape[0] - A.shape[1])))
+    Hinv = np.linalg.pinv(J.T @ J)
+    return np.sqrt(2.0 * delta * np.clip(np.diag(Hinv), 0.0, None)), delta
+
+
 def _noise_estimate(y: np.ndarray) -> float:
     """Noise RMS of a sampled signal from its second differences (robust MAD estimate):
     for white noise ``var(y[k+1] - 2 y[k] + y[k-1]) = 6 sigma^2``."""
@@ -715,7 +802,13 @@ class DynamicFit:
     params : ParameterSet
         The configured set with the fitted fields replaced (``.to_toml()`` for every command).
     estimates, stderr : dict
-        Fitted values and their Jacobian-based standard errors (SI).
+        Fitted values and their uncertainty (SI): ``stderr`` is ``stderr_hac`` and
+        ``stderr_roughness`` in quadrature (see the module notes).
+    stderr_iid, stderr_hac, stderr_roughness : dict
+        The textbook ``s^2 (J^T J)^-1`` errors (white residuals; too small here), the
+        Newey-West errors, and the half-widths from the cost's PWM jitter.
+    cost_jitter : float
+        RMS jitter of the cost about its local quadratic trend (cost units, 0.5 chi-square).
     initial : dict
         The configured values the fit started from.
     rms : dict
@@ -734,6 +827,10 @@ class DynamicFit:
     params: ParameterSet
     estimates: dict[str, float]
     stderr: dict[str, float]
+    stderr_iid: dict[str, float]
+    stderr_hac: dict[str, float]
+    stderr_roughness: dict[str, float]
+    cost_jitter: float
     initial: dict[str, float]
     bounds: dict[str, tuple[float, float]]
     at_bound: list[str]
@@ -759,6 +856,8 @@ class DynamicFit:
         """Plain-data summary (JSON-ready)."""
         return {"law": self.law, "seed": self.seed,
                 "estimates": dict(self.estimates), "stderr": dict(self.stderr),
+                "stderr_iid": dict(self.stderr_iid), "stderr_hac": dict(self.stderr_hac),
+                "stderr_roughness": dict(self.stderr_roughness), "cost_jitter": self.cost_jitter,
                 "rel_stderr_pct": {k: 100.0 * self.stderr[k] / abs(v) if v else math.nan
                                    for k, v in self.estimates.items()},
                 "initial": dict(self.initial), "bounds": {k: list(v) for k, v in self.bounds.items()},
@@ -921,7 +1020,7 @@ def fit_dynamic(recordings: Recording | Sequence[Recording] | str | Path, params
                 law: str | None = None, seed: int = 0, gains: Mapping[str, float] | None = None,
                 bounds: Mapping[str, tuple[float, float]] | None = None, noise_std: float | None = None,
                 pressure_noise_std: float | None = None, use_pressure: bool = True,
-                window_s: float | None = None, loop_noise_samples: int = 0, n_global: int | None = None, n_starts: int = 3, max_iter: int = 25, fd_step: float = 0.02,
+                window_s: float | None = None, loop_noise_samples: int = 0, hac_lag_s: float | None = None, n_rough: int | None = None, n_global: int | None = None, n_starts: int = 3, max_iter: int = 25, fd_step: float = 0.02,
                 threads: int | None = None, backend: str | None = None,
                 progress: Callable[[str], None] | None = None) -> DynamicFit:
     """Fit plant parameters to recorded closed-loop step responses.
@@ -964,6 +1063,12 @@ def fit_dynamic(recordings: Recording | Sequence[Recording] | str | Path, params
         fast rate): the noise-free loop then behaves differently from the recorded one.
     n_global : int, optional
         Latin-hypercube candidates (default ``max(32, 16 p)``).
+    hac_lag_s : float, optional
+        Correlation time of the residuals for the Newey-West standard errors (default three
+        PWM periods; 0 gives White's heteroscedasticity-robust errors).
+    n_rough : int, optional
+        Points of the roughness probe (default ``max(20, 2 (p+1)(p+2))``; 0 skips it and
+        ``stderr`` is the Newey-West part only).
     n_starts : int
         Local (LM) starts from the best global candidates, advanced together.
     max_iter : int
@@ -1064,6 +1169,12 @@ def fit_dynamic(recordings: Recording | Sequence[Recording] | str | Path, params
                   loop_noise=sy if loop_noise_samples > 0 and sy_src != "floor (noise-free record)" else 0.0,
                   noise_samples=max(1, int(loop_noise_samples)), noise_seed=int(seed) + 1)
     p = len(keys)
+    if hac_lag_s is None:
+        hac_lag_s = 3.0 / float(p0["pwm.frequency_hz"]) if float(p0["pwm.frequency_hz"]) > 0 else 0.03
+    if not (hac_lag_s >= 0 and math.isfinite(hac_lag_s)):
+        raise ConfigError("hac_lag_s", hac_lag_s, "a non-negative duration in seconds")
+    hac_lag = int(round(hac_lag_s / rec_dt))
+    n_rough = int(max(20, 2 * (p + 1) * (p + 2)) if n_rough is None else n_rough)
     # ---- stage 1: global Latin hypercube (one call), plus the configured values
     from scipy.stats import qmc
 
@@ -1101,13 +1212,23 @@ def fit_dynamic(recordings: Recording | Sequence[Recording] | str | Path, params
     sv = np.linalg.svd(Jr, compute_uv=False) if finite_j else np.zeros(0)
     rank_def = bool(sv.size == 0 or sv.min() <= sv.max() * 1e-8)
     if finite_j:
-        cov_r = chi2 * np.linalg.pinv(Jr.T @ Jr)
-        cov = cov_r * np.outer(ref, ref)
+        bread = np.linalg.pinv(Jr.T @ Jr)
+        cov_iid = chi2 * bread * np.outer(ref, ref)
+        meat = _hac_meat(Jr, Rb, pr.segment_lengths(), hac_lag)
+        cov = (bread @ meat @ bread) * np.outer(ref, ref)
     else:
-        cov = np.full((p, p), np.nan)
+        cov = cov_iid = np.full((p, p), np.nan)
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    se_iid = np.sqrt(np.clip(np.diag(cov_iid), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se, se)
+    # ---- roughness of the cost surface (one call): PWM switching makes the cost piecewise
+    # smooth; the minimiser can land anywhere the smooth trend is within the jitter of its minimum
+    se_rough, jitter = (np.full(p, np.nan), math.nan)
+    if finite_j and n_rough > 0:
+        se_rough, jitter = _roughness_stderr(pr, xb, J, fd_step * ROUGH_BOX, n_rough, seed)
+        se_rough = se_rough * np.abs(pr.dtheta_dx(theta))
+    se_total = np.sqrt(se ** 2 + np.nan_to_num(se_rough) ** 2)
     estimates = {k: float(v) for k, v in zip(keys, theta)}
     fitted = p0.replace(estimates)
     at_bound = [k for j, k in enumerate(keys) if xb[j] <= 1e-4 or xb[j] >= 1 - 1e-4]
@@ -1128,7 +1249,10 @@ def fit_dynamic(recordings: Recording | Sequence[Recording] | str | Path, params
         rms["pressure_pa"] = float(np.sqrt(np.mean(perr ** 2)))
     wall = time.perf_counter() - t_start
     return DynamicFit(
-        params=fitted, estimates=estimates, stderr={k: float(s) for k, s in zip(keys, se)},
+        params=fitted, estimates=estimates, stderr={k: float(s) for k, s in zip(keys, se_total)},
+        stderr_iid={k: float(s) for k, s in zip(keys, se_iid)},
+        stderr_hac={k: float(s) for k, s in zip(keys, se)},
+        stderr_roughness={k: float(s) for k, s in zip(keys, se_rough)}, cost_jitter=float(jitter),
         initial={k: float(v) for k, v in zip(keys, theta0)}, bounds=bnds, at_bound=at_bound, rms=rms,
         rms_pct=rms_pct,
         sigma={"position": sy, "position_source": sy_src, "pressure_pa": sp, "pressure_source": sp_src},
@@ -1137,7 +1261,8 @@ def fit_dynamic(recordings: Recording | Sequence[Recording] | str | Path, params
         stages={"global_candidates": int(X.shape[0]), "global_simulations": sims_global,
                 "global_best_cost": float(cost_g[order[0]]), "lm_starts": int(starts.shape[0]),
                 "lm_iterations": iters, "start_costs": [float(c) for c in cs],
-                "experiments": len(exps), "record_every_steps": record_every, "window_s": window_s},
+                "experiments": len(exps), "record_every_steps": record_every, "window_s": window_s,
+                "hac_lag_samples": hac_lag},
         _problem=pr, _best_x=xb)
 
 
