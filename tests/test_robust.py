@@ -103,3 +103,31 @@ def test_robust_objective_from_config(p, tmp_path):
     with pytest.raises(ConfigError) as e:
         robust_from_config(pamtune.load_params(str(bad)))
     assert e.value.field == "robust.sample" and "samples" in e.value.allowed
+
+
+def test_robust_sweep_map(tmp_path):
+    from pamtune.sweep import open_map, run_sweep, settings_from_params
+    cfg = tmp_path / "r.toml"
+    cfg.write_text('base = "thesis-table1"\n[scenario]\nduration_s = 0.4\n'
+                   '[robust]\nsamples = 3\nreduce = "max"\nseed = 5\n'
+                   '[robust.uncertainty]\n"muscle.damping_n_s_per_m" = ["uniform", 50, 400]\n')
+    params = pamtune.load_params(str(cfg))
+    s = settings_from_params(params, grid="kp=300:1500:600,ki=10;200,kd=1", chunk=4, metrics="t98", robust=True)
+    out = str(tmp_path / "rob.zarr")
+    summ = run_sweep(params, s, out, progress=False)
+    assert summ.n_chunks == 2                               # 3 x 2 points in chunks of (2, 2): uneven
+    m = open_map(out)
+    assert m.meta["robust"]["samples"] == 3 and m.meta["robust"]["reduce"] == "max"
+    kp, ki = np.meshgrid([300.0, 900.0, 1500.0], [10.0, 200.0], indexing="ij")
+    Xg = np.column_stack([kp.ravel(), ki.ravel(), np.ones(kp.size)])
+    direct = robust_evaluate(params, Xg, samples=3, uncertainty={"muscle.damping_n_s_per_m": ("uniform", 50, 400)},
+                             reduce="max", seed=5)
+    np.testing.assert_allclose(m.values.ravel(), direct, rtol=1e-12)   # the same plants in every chunk
+    assert (m.status >= 0).all() and np.isfinite(m.metrics["t98"]).all()
+    # a robust sweep is a different sweep: not resumed into a nominal store
+    nominal = settings_from_params(params, grid="kp=300:1500:600,ki=10;200,kd=1", chunk=4, metrics="t98")
+    with pytest.raises(ConfigError, match="robust"):
+        run_sweep(params, nominal, out, progress=False)
+    with pytest.raises(ConfigError) as e:
+        settings_from_params(pamtune.load_params("thesis-table1"), grid="kp=1;2", robust=True)
+    assert e.value.field == "--robust"

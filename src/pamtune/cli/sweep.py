@@ -30,6 +30,9 @@ def register(subparsers) -> None:
     p.add_argument("--cap", type=float, help="early-stop an instance once its integral objective exceeds CAP: "
                                               "faster, but values above CAP are lower bounds (status 2); off by default")
     p.add_argument("--seed", type=int, help="sensor-noise seed")
+    p.add_argument("--robust", action="store_true", help="robust objective: reduce each point over the Monte Carlo "
+                                                         "plant samples of the config's [robust] table (extra batch "
+                                                         "instances; mean, max = worst case, or qNN)")
     p.add_argument("--backend", choices=["numba", "reference"], help="simulator backend")
     p.add_argument("--duration", type=float, help="override scenario.duration_s [s]")
     p.add_argument("--force", action="store_true", help="allow grids above the size limit")
@@ -52,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
         threads, workers = args.workers, None
     s = settings_from_params(params, grid=args.grid, objective=args.objective, metrics=args.metrics, cap=args.cap,
                              chunk=args.chunk, scheduler=args.scheduler, workers=workers, threads=threads,
-                             backend=args.backend, seed=args.seed, force=args.force)
+                             backend=args.backend, seed=args.seed, force=args.force,
+                             robust=True if args.robust else None)
     progress = not args.json and sys.stderr.isatty() or bool(os.environ.get("PAMTUNE_PROGRESS"))
     summ = run_sweep(params, s, args.out, overwrite=args.overwrite, progress=progress, max_chunks=args.max_chunks)
     d = summ.to_dict()

@@ -36,7 +36,8 @@ TARGET_CHUNK_WORK = 2.0e8
 
 
 def sweep_config(params: ParameterSet, objective: str, *, metrics: Sequence[str] = (), cap: float | None = None,
-                 backend: str | None = None, threads: int | None = None, seed: int | None = None) -> dict[str, Any]:
+                 backend: str | None = None, threads: int | None = None, seed: int | None = None,
+                 robust: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The JSON-able description of a sweep that :func:`evaluate_chunk` receives.
 
     Parameters
@@ -52,6 +53,10 @@ def sweep_config(params: ParameterSet, objective: str, *, metrics: Sequence[str]
     backend, threads, seed
         As in :func:`pamtune.simulate_batch`; ``threads=None`` uses all cores in-process and the
         worker's thread count on a Dask worker.
+    robust : mapping, optional
+        A ``[robust]`` table (:func:`pamtune.sweep.robust.robust_spec`): every grid point is
+        simulated on ``samples`` Monte Carlo plant samples (extra batch instances, the same samples
+        for every point) and its objective and metrics are reduced (mean, max = worst case, qNN).
     """
     from .. import objectives as _obj
     if not isinstance(objective, str) or objective not in _obj.available():
@@ -68,9 +73,15 @@ def sweep_config(params: ParameterSet, objective: str, *, metrics: Sequence[str]
             raise ConfigError("--cap", cap, "a finite number > 0")
         if _obj.get(objective).cap_metric is None:
             raise ConfigError("--cap", cap, "a cap only with an integral objective (iae, itae, ise)")
-    return {"params": params.to_dict(), "name": params.name, "objective": objective, "metrics": list(metrics),
-            "cap": None if cap is None else float(cap), "backend": backend,
-            "threads": None if threads is None else int(threads), "seed": seed}
+    cfg = {"params": params.to_dict(), "name": params.name, "objective": objective, "metrics": list(metrics),
+           "cap": None if cap is None else float(cap), "backend": backend,
+           "threads": None if threads is None else int(threads), "seed": seed}
+    if robust is not None:
+        from .robust import robust_spec
+        if cap is not None:
+            raise ConfigError("--cap", cap, "no cap with a robust objective (a reduced lower bound means nothing)")
+        cfg["robust"] = robust_spec(robust)
+    return cfg
 
 
 def _metric_names() -> set[str]:
@@ -129,6 +140,20 @@ def evaluate_chunk(config: Mapping[str, Any], chunk_spec: Mapping[str, Any]) -> 
     seed = config.get("seed")
     if seed is not None:  # one noise stream per chunk, a pure function of (seed, chunk index)
         seed = int(np.random.SeedSequence([int(seed)] + [int(i) for i in chunk_spec["index"]]).generate_state(1)[0] >> 1)
+    rob = config.get("robust")
+    if rob is not None:
+        from .robust import robust_batch
+        rseed = rob["seed"]
+        if rseed is not None:  # plant samples common to every chunk; noise streams per chunk
+            noise_seed = int(np.random.SeedSequence([int(rseed)] + [int(i) for i in chunk_spec["index"]])
+                             .generate_state(1)[0] >> 1)
+        r, _, st, mv = robust_batch(params, n, inputs, samples=rob["samples"], uncertainty=rob["uncertainty"],
+                                    reduce=rob["reduce"], objective=config["objective"], seed=rseed,
+                                    noise_std=rob["noise_std"], metrics=tuple(config.get("metrics", [])),
+                                    initial_y=initial_y, backend=config.get("backend"), threads=threads,
+                                    **({} if rseed is None else {"noise_seed": noise_seed}))
+        rows = [r, st.astype(float)] + [mv[m] for m in config.get("metrics", [])]
+        return np.stack([np.broadcast_to(v, (n,)) for v in rows]).reshape((len(rows),) + shape)
     res = simulate_batch(params, objective=config["objective"], cap=config.get("cap"), backend=config.get("backend"),
                          threads=threads, seed=seed, initial_y=initial_y, n=n, inputs=inputs)
     rows = [res.cost, res.status.astype(float)]
@@ -171,22 +196,25 @@ class SweepSettings:
     backend: str | None = None
     seed: int | None = None
     cluster: dict[str, Any] | None = None
+    robust: dict[str, Any] | None = None
 
 
 def settings_from_params(params: ParameterSet, *, grid: str | None = None, objective: str | None = None,
                          metrics: str | Sequence[str] | None = None, cap: float | None = None,
                          chunk: int | None = None, scheduler: str | None = None, workers: int | None = None,
                          threads: int | None = None, backend: str | None = None, seed: int | None = None,
-                         force: bool = False) -> SweepSettings:
+                         force: bool = False, robust: bool | None = None) -> SweepSettings:
     """Merge a config's ``[sweep]`` table (``params.extra["sweep"]``) with explicit overrides.
 
     ``[sweep]`` keys: ``grid`` (a string or a table ``{kp = "0:1000:1", kd = 1}``), ``objective``,
     ``metrics`` (list or comma string), ``cap``, ``chunk``, ``scheduler``, ``workers``,
-    ``threads``, ``backend``, ``seed``, ``force``, and a ``[sweep.cluster]`` table.
+    ``threads``, ``backend``, ``seed``, ``force``, ``robust`` (true: use the config's ``[robust]``
+    table, see :mod:`pamtune.sweep.robust`), and a ``[sweep.cluster]`` table. ``robust=True``
+    here does the same.
     """
     tab = dict(params.extra.get("sweep", {}) or {})
     known = {"grid", "objective", "metrics", "cap", "chunk", "scheduler", "workers", "threads", "backend", "seed",
-             "force", "cluster"}
+             "force", "cluster", "robust"}
     for k in tab:
         if k not in known:
             raise ConfigError(f"sweep.{k}", tab[k], "keys of [sweep]: " + ", ".join(sorted(known)), params.source)
@@ -203,6 +231,14 @@ def settings_from_params(params: ParameterSet, *, grid: str | None = None, objec
     def pick(v, key):
         return v if v is not None else tab.get(key)
 
+    rob = None
+    if robust if robust is not None else bool(tab.get("robust", False)):
+        rt = params.extra.get("robust")
+        if not rt:
+            raise ConfigError("--robust", True, "a [robust] table in the config (samples, reduce, [robust.uncertainty])",
+                              params.source)
+        from .robust import robust_spec
+        rob = robust_spec(rt)
     grid_obj = parse_grid(g, force=bool(force or tab.get("force", False)))
     if not grid_obj.axes:
         raise ConfigError("--grid", grid_obj.spec, "at least one swept axis (lo:hi:step or a list of 2+ values)")
@@ -210,7 +246,7 @@ def settings_from_params(params: ParameterSet, *, grid: str | None = None, objec
                       cap=pick(cap, "cap"), chunk=pick(chunk, "chunk"), scheduler=pick(scheduler, "scheduler"),
                       workers=pick(workers, "workers"), threads=pick(threads, "threads"),
                       backend=pick(backend, "backend"), seed=pick(seed, "seed"),
-                      cluster=dict(cluster) if cluster is not None else None)
+                      cluster=dict(cluster) if cluster is not None else None, robust=rob)
     for name in ("chunk", "workers", "threads"):
         v = getattr(s, name)
         if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
@@ -312,7 +348,8 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
 
     grid = settings.grid
     config = sweep_config(params, settings.objective, metrics=settings.metrics, cap=settings.cap,
-                          backend=settings.backend, threads=settings.threads, seed=settings.seed)
+                          backend=settings.backend, threads=settings.threads, seed=settings.seed,
+                          robust=settings.robust)
     existing = S.existing_chunk_shape(out)
     if settings.chunk is None and existing is not None and not overwrite and len(existing) == len(grid.shape):
         chunk_shape = existing

@@ -33,8 +33,8 @@ import numpy as np
 from ..errors import ConfigError
 from ..params import ParameterSet
 
-__all__ = ["robust_evaluate", "sample_uncertainty", "reduce_costs", "RobustObjective", "robust_from_config",
-           "DISTRIBUTIONS"]
+__all__ = ["robust_evaluate", "robust_batch", "sample_uncertainty", "reduce_costs", "RobustObjective",
+           "robust_from_config", "robust_spec", "DISTRIBUTIONS"]
 
 #: Distribution forms: name -> parameters.
 DISTRIBUTIONS = {
@@ -146,6 +146,97 @@ def reduce_costs(costs: np.ndarray, reduce: str) -> np.ndarray:
     return np.where(np.isnan(r), np.inf, r)
 
 
+def robust_spec(table: Mapping[str, Any]) -> dict[str, Any]:
+    """Validate a ``[robust]`` table into the JSON-able form sweeps store and send to workers.
+
+    Keys: ``samples`` (int >= 1, default 32), ``reduce`` (default ``mean``), ``seed`` (default 0),
+    ``noise_std`` (optional) and ``uncertainty`` (``field -> [distribution, *parameters]``).
+    ``objective`` is ignored here (a sweep has its own ``--objective``).
+    """
+    tab = dict(table)
+    known = {"samples", "reduce", "objective", "seed", "noise_std", "uncertainty"}
+    for k in tab:
+        if k not in known:
+            raise ConfigError(f"robust.{k}", tab[k], "keys of [robust]: " + ", ".join(sorted(known)))
+    samples = tab.get("samples", 32)
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
+        raise ConfigError("robust.samples", samples, "an integer >= 1")
+    reduce = str(tab.get("reduce", "mean"))
+    reduce_costs(np.zeros((1, 1)), reduce)
+    unc = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in dict(tab.get("uncertainty", {})).items()}
+    sample_uncertainty({k: (tuple(v) if isinstance(v, list) else v) for k, v in unc.items()}, 1, 0)
+    noise = tab.get("noise_std")
+    if noise is not None and not (isinstance(noise, (int, float)) and noise >= 0):
+        raise ConfigError("robust.noise_std", noise, "a number >= 0 (output units)")
+    seed = tab.get("seed", 0)
+    return {"samples": int(samples), "reduce": reduce, "seed": None if seed is None else int(seed),
+            "noise_std": None if noise is None else float(noise), "uncertainty": unc}
+
+
+def robust_batch(params: ParameterSet, n: int, inputs: Mapping[str, Any], *, samples: int,
+                 uncertainty: Mapping[str, Any] | None = None, reduce: str = "mean", objective: str = "iae",
+                 seed: int | None = 0, noise_std: float | None = None, metrics: tuple[str, ...] = (),
+                 max_batch: int = 65536, initial_y: Any = None, noise_seed: int | None = None,
+                 **simulate_kw: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """Simulate ``n`` instances x ``samples`` plant samples as extra batch instances and reduce.
+
+    Parameters
+    ----------
+    params : ParameterSet
+        The nominal system.
+    n : int
+        Instances (gain sets, grid points).
+    inputs : mapping
+        Per-instance inputs of :func:`pamtune.simulate_batch`: scalars or ``(n,)`` arrays; each
+        instance is repeated ``samples`` times.
+    samples, uncertainty, reduce, objective, seed, noise_std
+        As in :func:`robust_evaluate`.
+    metrics : tuple of str
+        Secondary metrics, reduced with the same rule (``BatchResult.metrics`` keys or
+        objective names).
+    initial_y : float or (n,) array, optional
+        Start at rest at this output.
+    noise_seed : int, optional
+        Seed of the sensor-noise streams (default ``seed``); the plant samples always use ``seed``.
+
+    Returns
+    -------
+    (reduced (n,), per-sample costs (n, S), worst status (n,), reduced metrics {name: (n,)})
+    """
+    from ..sim import simulate_batch
+    S = int(samples)
+    draws = sample_uncertainty({k: (tuple(v) if isinstance(v, list) else v) for k, v in (uncertainty or {}).items()},
+                               S, seed)
+    rep: dict[str, Any] = {}
+    for k, v in inputs.items():
+        rep[k] = np.repeat(np.asarray(v, float), S) if np.ndim(v) else v
+    for k, v in draws.items():
+        rep[k] = np.tile(v, n)
+    if noise_std is not None:
+        rep["sensor.noise_std"] = np.full(n * S, float(noise_std))
+    iy = None if initial_y is None else (np.repeat(np.asarray(initial_y, float), S) if np.ndim(initial_y)
+                                         else float(initial_y))
+    total = n * S
+    costs = np.empty(total)
+    status = np.empty(total, dtype=np.int64)
+    mvals = {m: np.empty(total) for m in metrics}
+    step = max(S, (int(max_batch) // S) * S)
+    ns = seed if noise_seed is None else noise_seed
+    for s in range(0, total, step):
+        e = min(total, s + step)
+        part = {k: (v[s:e] if np.ndim(v) else v) for k, v in rep.items()}
+        res = simulate_batch(params, objective=objective, seed=None if ns is None else int(ns) + s, inputs=part,
+                             n=e - s, initial_y=iy[s:e] if np.ndim(iy) else iy, **simulate_kw)
+        costs[s:e] = res.cost
+        status[s:e] = res.status
+        for m in metrics:
+            mvals[m][s:e] = (np.asarray(res.metrics[m], float) if m in res.metrics
+                             else np.asarray(res.evaluate(m), float))
+    C = costs.reshape(n, S)
+    return (reduce_costs(C, reduce), C, status.reshape(n, S).max(axis=1),
+            {m: reduce_costs(v.reshape(n, S), reduce) for m, v in mvals.items()})
+
+
 def robust_evaluate(params: ParameterSet | str, X: Any, *, samples: int = 32,
                     uncertainty: Mapping[str, Any] | None = None, reduce: str = "mean", objective: str = "iae",
                     seed: int | None = 0, noise_std: float | None = None, return_samples: bool = False,
@@ -191,7 +282,7 @@ def robust_evaluate(params: ParameterSet | str, X: Any, *, samples: int = 32,
     sets (and with the position of a gain set in ``X``); they are still deterministic given
     ``seed`` and ``X``.
     """
-    from ..sim import as_params, simulate_batch
+    from ..sim import as_params
     p = as_params(params)
     Xa = np.atleast_2d(np.asarray(X, dtype=float))
     if Xa.ndim != 2 or Xa.shape[1] != 3:
@@ -199,26 +290,12 @@ def robust_evaluate(params: ParameterSet | str, X: Any, *, samples: int = 32,
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise ConfigError("samples", samples, "an integer >= 1")
     reduce_costs(np.zeros((1, 1)), reduce)  # validate early
-    n, S = Xa.shape[0], int(samples)
-    draws = sample_uncertainty(uncertainty or {}, S, seed)
-    inputs_all: dict[str, np.ndarray] = {"kp": np.repeat(Xa[:, 0], S), "ki": np.repeat(Xa[:, 1], S),
-                                         "kd": np.repeat(Xa[:, 2], S)}
-    for k, v in draws.items():
-        inputs_all[k] = np.tile(v, n)
-    if noise_std is not None:
-        inputs_all["sensor.noise_std"] = np.full(n * S, float(noise_std))
     extra_inputs = dict(simulate_kw.pop("inputs", {}) or {})
-    costs = np.empty(n * S)
-    total = n * S
-    step = max(S, (int(max_batch) // S) * S)
-    for s in range(0, total, step):
-        e = min(total, s + step)
-        part = {k: v[s:e] for k, v in inputs_all.items()}
-        res = simulate_batch(p, objective=objective, seed=None if seed is None else int(seed) + s,
-                             inputs={**extra_inputs, **part}, n=e - s, **simulate_kw)
-        costs[s:e] = res.cost
-    C = costs.reshape(n, S)
-    r = reduce_costs(C, reduce)
+    initial_y = simulate_kw.pop("initial_y", None)
+    inputs = {**extra_inputs, "kp": Xa[:, 0], "ki": Xa[:, 1], "kd": Xa[:, 2]}
+    r, C, _, _ = robust_batch(p, Xa.shape[0], inputs, samples=int(samples), uncertainty=uncertainty, reduce=reduce,
+                              objective=objective, seed=seed, noise_std=noise_std, max_batch=max_batch,
+                              initial_y=initial_y, **simulate_kw)
     return (r, C) if return_samples else r
 
 

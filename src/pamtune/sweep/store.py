@@ -47,6 +47,8 @@ def fingerprint(config: Mapping[str, Any], grid: Grid, chunk_shape: tuple[int, .
     parts = {"params": config["params"], "objective": config["objective"], "metrics": list(config["metrics"]),
              "cap": config["cap"], "seed": config.get("seed"), "grid": grid.to_dict(),
              "chunk_shape": list(chunk_shape)}
+    if config.get("robust") is not None:
+        parts["robust"] = config["robust"]
     h = {k: hashlib.sha256(json.dumps(v, sort_keys=True).encode()).hexdigest()[:16] for k, v in parts.items()}
     h["all"] = hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
     return h
@@ -170,6 +172,7 @@ class SweepStore:
             "n_steps": int(round(params["scenario.duration_s"] / dt)),
             "cap": cap,
             "seed": config.get("seed"),
+            "robust": config.get("robust"),
             "capped_note": ("cost holds exact values: no early stop" if cap is None else
                             f"early stop at {config['objective']} > {cap}: where status == 2 the cost is only a "
                             "lower bound (the integral when the instance was stopped, just above the cap)"),
