@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import pamtune
 from pamtune.design import sizing
 from pamtune.design.materials import MRI_CLASSES, catalogue, zone4_reasons
 from pamtune.errors import ConfigError
@@ -155,8 +156,39 @@ def test_cli_design_json_plot_and_toml(tmp_path):
     assert out["feasible"] and len(out["designs"]) == 3
     assert png.stat().st_size > 10_000
     doc = tomllib.loads(toml.read_text())
-    assert set(doc["muscle"]) == {"rest_length_m", "thread_length_m", "turns", "braid_stiffness_n_per_m"}
+    assert set(doc["muscle"]) == {"rest_length_m", "initial_length_m", "thread_length_m", "turns",
+                                  "braid_stiffness_n_per_m"}
     assert doc["muscle"] == pytest.approx(out["designs"][0]["muscle"])
+    # the written file is a parameter set every other command can load
+    p = pamtune.load_params(toml)
+    assert p["muscle.turns"] == pytest.approx(doc["muscle"]["turns"]) and p["supply.gauge_pressure_pa"] == 6e5
+
+
+@pytest.mark.parametrize("model", ["gaylord", "klute-hannaford"])
+def test_design_meets_its_requirements_when_simulated(model, tmp_path):
+    """Closed-loop simulation of the written design, supply at p_max, hanging the required load
+    (200 N) and asked for an unreachable contraction (the fill valve saturates): the muscle must
+    settle at a contraction of at least the required stroke (25 %) and force contraction (20 %).
+    The simulator's muscle is eq. 3.10 plus braid stiffness (no bladder), so for ``gaylord`` its
+    equilibrium is the design's own predicted stroke; the bladder of ``klute-hannaford`` only
+    shortens the stroke, so there the simulation is an upper bound."""
+    req = _req()
+    res = sizing.design(req, model=model, top=1)
+    d = res.designs[0]
+    p = pamtune.load_params(sizing.write_design_toml(res, tmp_path / "m.toml")).replace({
+        "load.mass_kg": req.stroke_load_n / 9.8, "load.gravity_m_per_s2": 9.8, "load.spring_n_per_m": 0.0,
+        "muscle.damping_n_s_per_m": 2000.0, "controller.kp": 1e3, "controller.ki": 0.0, "controller.kd": 0.0})
+    l0 = d["rest_length_m"]
+    r = pamtune.simulate(p, duration_s=3.0, setpoint=0.45 * l0)
+    assert r.status == "ok"
+    y = r.signals["y"]
+    assert abs(y[-1] - y[-100]) < 1e-5                                        # settled
+    assert r.signals["pressure_gauge_pa"][-1] == pytest.approx(req.pressure_max_pa, rel=1e-3)
+    assert y[-1] / l0 >= max(req.stroke, req.force_contraction)
+    if model == "gaylord":
+        assert y[-1] == pytest.approx(d["stroke_under_load_m"], abs=2e-4)
+    else:
+        assert y[-1] >= d["stroke_under_load_m"]
 
 
 def test_cli_design_nothing_fits():

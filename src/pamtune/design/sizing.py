@@ -331,7 +331,8 @@ def design(req: Requirements, model: str = "gaylord", space: SearchSpace | None 
                 "braid_safety_factor": float(sf_by_braid[i, int(braid_idx[i])]),
                 "mri_classes": {"braid": b.mri_class, "bladder": bladders[int(BI[i])].mri_class,
                                 "fitting": fittings[0].mri_class},
-                "muscle": {"rest_length_m": float(L0[i]), "thread_length_m": float(c["L"][i]),
+                "muscle": {"rest_length_m": float(L0[i]), "initial_length_m": float(L0[i]),
+                           "thread_length_m": float(c["L"][i]),
                            "turns": float(c["n"][i]),
                            "braid_stiffness_n_per_m": float(BRAID_THREADS * E * A / c["L"][i])},
             }
@@ -436,8 +437,10 @@ def plot_chart(res: DesignResult, path: str | Path, which: int = 0, n_pressures:
 
 
 def write_design_toml(res: DesignResult, path: str | Path, which: int = 0) -> Path:
-    """Write the chosen design as TOML: ``[muscle]`` in the simulator's field names and a
-    ``[design]`` table with materials and predicted performance."""
+    """Write the chosen design as TOML: ``[muscle]`` in the simulator's field names (the muscle
+    starts at its rest length), ``[supply]`` at the design's maximum pressure and a ``[design]``
+    table with materials and predicted performance. :func:`pamtune.load_params` reads it (the
+    fields it does not set come from the default set)."""
     from ..ident.static_fit import write_toml
 
     if not res.designs:
@@ -446,5 +449,7 @@ def write_design_toml(res: DesignResult, path: str | Path, which: int = 0) -> Pa
     info = {k: v for k, v in d.items() if k not in ("muscle", "mri_classes")}
     info["model"] = res.model
     info["mri_zone4"] = res.requirements.mri_zone4
-    return write_toml({"muscle": d["muscle"], "design": info}, path,
-                      header="pamtune design: muscle geometry for the simulator ([muscle]) and the design record")
+    return write_toml({"muscle": d["muscle"], "supply": {"gauge_pressure_pa": float(res.requirements.pressure_max_pa)},
+                       "design": info}, path,
+                      header="pamtune design: muscle geometry for the simulator ([muscle], [supply] at the "
+                             "design's maximum pressure; every other field from thesis-table1) and the design record")
