@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import pamtune
+
 from pamtune.errors import ConfigError, DataError
 from pamtune.ident import static_fit as sf
 from pamtune.models.force_models import get_model
@@ -185,12 +187,17 @@ def test_cli_fit_static_split_plot_and_toml(tmp_path):
     assert "held-out" in r.stdout
     assert png.stat().st_size > 10_000
     doc = tomllib.loads(toml.read_text())
-    assert doc["static_model"]["model"] == "elastic"
-    assert doc["static_model"]["errors"]["test_max_pct"] < FESTO_BOUND_PCT
-    assert set(doc["muscle"]) == {"rest_length_m", "thread_length_m", "turns"}
+    assert doc["fit"]["kind"] == "static" and doc["fit"]["model"] == "elastic"
+    assert doc["fit"]["errors"]["test_max_pct"] < FESTO_BOUND_PCT
+    assert set(doc["muscle"]) == {"rest_length_m", "initial_length_m", "thread_length_m", "turns"}
     # the TOML reproduces the model
-    m = get_model("elastic", **doc["static_model"]["params"])
+    m = get_model("elastic", **doc["fit"]["params"])
     assert m.force(6.75e5, 0.296) == pytest.approx(1653.5, rel=0.05)
+    # ... and is a parameter set the other commands load and simulate
+    p = pamtune.load_params(toml)
+    assert p["muscle.thread_length_m"] == pytest.approx(doc["muscle"]["thread_length_m"])
+    assert p.extra["fit"]["model"] == "elastic"
+    assert pamtune.simulate(p, duration_s=0.2, setpoint=0.01).status == "ok"
 
 
 def test_cli_bad_file_is_one_clear_error(tmp_path):

@@ -602,12 +602,15 @@ def write_toml(tables: Mapping[str, Mapping[str, Any]], path: str | Path, header
 def write_params_toml(fit: FitResult, path: str | Path, source: str = "") -> Path:
     """Write the fitted parameters as a TOML fragment.
 
-    ``[static_model]`` holds the model name, ``params``, ``stderr`` and the errors; models with a
-    braid geometry also get a ``[muscle]`` table (``rest_length_m``, ``thread_length_m``,
-    ``turns``) in the simulator's field names.
+    ``[fit]`` (``kind = "static"``) holds the model name, ``params``, ``stderr`` and the
+    errors; models with a braid geometry also get a ``[muscle]`` table (``rest_length_m``,
+    ``initial_length_m`` = the rest length, ``thread_length_m``, ``turns``) in the simulator's
+    field names, so :func:`pamtune.load_params` reads the file as a parameter set (fields it
+    does not set come from the default set) and ``ParameterSet.extra["fit"]`` keeps the record.
     """
     tables: dict[str, dict[str, Any]] = {
-        "static_model": {
+        "fit": {
+            "kind": "static",
             "model": fit.model.name,
             "source": source,
             "params": fit.model.params,
@@ -618,5 +621,8 @@ def write_params_toml(fit: FitResult, path: str | Path, source: str = "") -> Pat
     }
     frag = fit.model.muscle_fragment()
     if frag:
-        tables["muscle"] = frag
+        frag = dict(frag)
+        if "rest_length_m" in frag:
+            frag["initial_length_m"] = frag["rest_length_m"]
+        tables = {"muscle": frag, **tables}
     return write_toml(tables, path, header=f"pamtune fit static ({fit.model.name})")
