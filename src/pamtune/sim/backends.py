@@ -35,34 +35,59 @@ def _compile_numba() -> Callable:
     if _numba_batch is None:
         import numba
 
-        block_fn = K.run_block
+        block_8 = K.run_block_8
+        block_64 = K.run_block_64
 
         @numba.njit(parallel=True, cache=_CACHE, fastmath=_FASTMATH, error_model="numpy")
-        def batch(P, opts, dt, seeds, out, rec, method, law, corr):  # pragma: no cover - compiled
+        def batch(P, opts, dt, seeds, out, rec, width, method, law, corr):  # pragma: no cover - compiled
             # specialise on the batch-wide switches: their branches fold away and the lane loops
             # stay free of calls that would stop vectorisation
             numba.literally(method)
             numba.literally(law)
             numba.literally(corr)
-            nb = P.shape[0] // K.BLOCK
+            numba.literally(width)
+            n = P.shape[0]
+            nb = (n + width - 1) // width
             for b in numba.prange(nb):
-                s = b * K.BLOCK
-                e = s + K.BLOCK
-                block_fn(P[s:e], opts, dt, seeds[s:e], out[s:e], rec[s:e], method, law, corr)
+                s = b * width
+                e = min(s + width, n)
+                if width == 8:
+                    block_8(P[s:e], opts, dt, seeds[s:e], out[s:e], rec[s:e], method, law, corr)
+                else:
+                    block_64(P[s:e], opts, dt, seeds[s:e], out[s:e], rec[s:e], method, law, corr)
 
         _numba_batch = batch
     return _numba_batch
 
 
-def _padded(P, seeds, out, rec):
-    """Pad the batch to a whole number of blocks (repeating the last instance)."""
-    n = P.shape[0]
-    m = -(-n // BLOCK) * BLOCK
-    if m == n:
-        return P, seeds, out, rec, False
-    idx = np.minimum(np.arange(m), n - 1)
-    return (np.ascontiguousarray(P[idx]), np.ascontiguousarray(seeds[idx]),
-            np.empty((m, out.shape[1])), np.empty((m,) + rec.shape[1:]), True)
+#: Compiled entry points by switch values: calling them directly skips numba's dispatcher, which
+#: with ``literally`` re-runs its type inference on every call (about 50 ms).
+_ENTRY: dict[tuple[int, int, int, int], Callable] = {}
+
+
+def _entry(width: int, method: int, law: int, corr: int, args: tuple) -> Callable | None:
+    key = (width, method, law, corr)
+    if key not in _ENTRY:
+        import numba
+
+        fn = _compile_numba()
+        fn(*args, width, method, law, corr)  # compiles (or loads from the cache) and runs once
+        for sig, cres in fn.overloads.items():
+            tail = sig[-4:]
+            if all(isinstance(t, numba.types.IntegerLiteral) for t in tail) and \
+                    tuple(t.literal_value for t in tail) == key:
+                _ENTRY[key] = cres.entry_point
+                break
+        else:  # pragma: no cover - numba internals changed: keep using the dispatcher
+            _ENTRY[key] = lambda *a: fn(*a)
+        return None
+    return _ENTRY[key]
+
+
+def _width(n: int, threads: int) -> int:
+    """Lanes per block: :data:`BLOCK`, or 8 when the batch is too small to give every thread a
+    full block (a narrow block wastes less on the spare lanes that pad the last block)."""
+    return BLOCK if n >= BLOCK * max(threads, 1) else 8
 
 
 def _switches(opts):
@@ -73,28 +98,28 @@ def run_numba(P, opts, dt, seeds, out, rec, threads: int | None = None) -> None:
     """Run the batch with the compiled kernel, on ``threads`` threads (default: all cores)."""
     import numba
 
-    fn = _compile_numba()
     nmax = numba.config.NUMBA_NUM_THREADS
-    numba.set_num_threads(nmax if threads is None else max(1, min(int(threads), nmax)))
-    n = P.shape[0]
-    Pp, sp, op, rp, padded = _padded(P, seeds, out, rec)
-    fn(Pp, opts, float(dt), sp, op, rp, *_switches(opts))
-    if padded:
-        out[:] = op[:n]
-        rec[:] = rp[:n]
+    nt = nmax if threads is None else max(1, min(int(threads), nmax))
+    numba.set_num_threads(nt)
+    width = int(os.environ.get("PAMTUNE_WIDTH", 0)) or _width(P.shape[0], nt)
+    args = (P, opts, float(dt), seeds, out, rec)
+    fn = _entry(width, *_switches(opts), args)
+    if fn is not None:
+        fn(*args, width, *_switches(opts))
 
 
 def run_reference(P, opts, dt, seeds, out, rec, threads: int | None = None) -> None:
     """Run the batch with the same kernel in the Python interpreter, no compilation (about
     10^4 times slower; for tests and debugging)."""
     n = P.shape[0]
-    Pp, sp, op, rp, padded = _padded(P, seeds, out, rec)
-    for s in range(0, Pp.shape[0], BLOCK):
-        e = s + BLOCK
-        K.run_block(Pp[s:e], opts, float(dt), sp[s:e], op[s:e], rp[s:e], *_switches(opts))
-    if padded:
-        out[:] = op[:n]
-        rec[:] = rp[:n]
+    with np.errstate(over="ignore"):  # the noise generator's uint64 arithmetic wraps on purpose
+        _reference_blocks(P, opts, dt, seeds, out, rec, n)
+
+
+def _reference_blocks(P, opts, dt, seeds, out, rec, n):
+    for s in range(0, n, BLOCK):
+        e = min(s + BLOCK, n)
+        K.run_block(P[s:e], opts, float(dt), seeds[s:e], out[s:e], rec[s:e], *_switches(opts))
 
 
 BACKENDS: dict[str, Callable] = {"numba": run_numba, "reference": run_reference}

@@ -349,66 +349,83 @@ def lane_finish(W, i, out):
     out[i, O_PMAX] = W[S_PMAX, i]
 
 
-@physics
-def run_block(P, opts, dt, seeds, out, rec, method, law, corr):
-    """Simulate the lanes of one block to the end or their early stop.
+def make_run_block(width):
+    """Build the block function for blocks of ``width`` lanes (a compile-time constant of the
+    compiled kernel: its lane loops then have a constant trip count and vectorise)."""
 
-    ``P`` has exactly :data:`BLOCK` rows, one per lane (the caller pads the last block); ``method``,
-    ``law`` and ``corr`` are passed separately so the compiled backend can specialise on them.
-    """
-    n_steps = opts[OPT_N_STEPS]
-    ctrl_every = opts[OPT_CTRL_EVERY]
-    rec_every = opts[OPT_REC_EVERY]
-    n_rec = opts[OPT_N_REC]
-    anti_windup = opts[OPT_AW] != 0
-    d_on_meas = opts[OPT_DMEAS] != 0
-    stop_cross = opts[OPT_STOP_CROSS] != 0
-    cap_metric = opts[OPT_CAP_METRIC]
-    nbuf = opts[OPT_DELAY] + 1
-    Ts = ctrl_every * dt
-    # parameters and states in one matrix of constant shape: the compiler can then prove that
-    # its rows never overlap, and vectorise the lane loops without run-time alias checks
-    W = np.empty((N_ROWS, BLOCK))
-    for i in range(BLOCK):
-        for j in range(N_PARAMS):
-            W[j, i] = P[i, j]
-    R = np.empty(BLOCK, dtype=np.uint64)
-    noise = np.zeros(BLOCK)
-    buf = np.empty((nbuf, BLOCK))
-    any_noise = False
-    for i in range(BLOCK):
-        lane_init(W, R, buf, i, seeds[i])
-        if W[I_NOISE, i] > 0.0:
-            any_noise = True
-    k_rec = 0
-    pos = 0
-    for step in range(n_steps):
-        t = step * dt
-        if step % ctrl_every == 0:
-            if any_noise:
-                for i in range(BLOCK):
-                    noise[i] = lane_noise(R, W, i) if W[I_NOISE, i] > 0.0 else 0.0
-            first = step == 0
-            for i in range(BLOCK):
-                lane_controller(W, buf, i, t, Ts, pos, noise[i], first, anti_windup, d_on_meas, corr)
-            pos += 1
-            if pos >= nbuf:
-                pos = 0
-        for i in range(BLOCK):
-            lane_plant(W, i, t, dt, method, law, stop_cross, cap_metric)
-        if n_rec > 0 and step % rec_every == 0 and k_rec < n_rec:
-            for i in range(BLOCK):
-                lane_record(W, i, t + dt, rec, k_rec)
-            k_rec += 1
-        if step % 256 == 255:
-            alive = 0.0
-            for i in range(BLOCK):
-                alive += W[S_ACTIVE, i]
-            if alive == 0.0:
-                break
-    for k in range(k_rec, n_rec):
-        for i in range(BLOCK):
-            for s in range(N_SIGNALS):
-                rec[i, k, s] = math.nan
-    for i in range(BLOCK):
-        lane_finish(W, i, out)
+    def run_block(P, opts, dt, seeds, out, rec, method, law, corr):
+        """Simulate the lanes of one block to the end or their early stop.
+
+        ``P`` has one row per instance, at most ``width`` rows; the block always computes ``width``
+        lanes (spare lanes repeat the last instance and are discarded). ``method``, ``law`` and
+        ``corr`` are passed separately so the compiled backend can specialise on them.
+        """
+        nl = P.shape[0]
+        n_steps = opts[OPT_N_STEPS]
+        ctrl_every = opts[OPT_CTRL_EVERY]
+        rec_every = opts[OPT_REC_EVERY]
+        n_rec = opts[OPT_N_REC]
+        anti_windup = opts[OPT_AW] != 0
+        d_on_meas = opts[OPT_DMEAS] != 0
+        stop_cross = opts[OPT_STOP_CROSS] != 0
+        cap_metric = opts[OPT_CAP_METRIC]
+        nbuf = opts[OPT_DELAY] + 1
+        Ts = ctrl_every * dt
+        # parameters and states in one matrix of constant shape: the compiler can then prove that
+        # its rows never overlap, and vectorise the lane loops without run-time alias checks
+        W = np.empty((N_ROWS, width))
+        for i in range(width):
+            src = min(i, nl - 1)
+            for j in range(N_PARAMS):
+                W[j, i] = P[src, j]
+        R = np.empty(width, dtype=np.uint64)
+        noise = np.zeros(width)
+        buf = np.empty((nbuf, width))
+        any_noise = False
+        for i in range(width):
+            lane_init(W, R, buf, i, seeds[min(i, nl - 1)])
+            if W[I_NOISE, i] > 0.0:
+                any_noise = True
+        k_rec = 0
+        pos = 0
+        for step in range(n_steps):
+            t = step * dt
+            if step % ctrl_every == 0:
+                if any_noise:
+                    for i in range(width):
+                        noise[i] = lane_noise(R, W, i) if W[I_NOISE, i] > 0.0 else 0.0
+                first = step == 0
+                for i in range(width):
+                    lane_controller(W, buf, i, t, Ts, pos, noise[i], first, anti_windup, d_on_meas, corr)
+                pos += 1
+                if pos >= nbuf:
+                    pos = 0
+            for i in range(width):
+                lane_plant(W, i, t, dt, method, law, stop_cross, cap_metric)
+            if n_rec > 0 and step % rec_every == 0 and k_rec < n_rec:
+                for i in range(nl):
+                    lane_record(W, i, t + dt, rec, k_rec)
+                k_rec += 1
+            if step % 256 == 255:
+                alive = 0.0
+                for i in range(width):
+                    alive += W[S_ACTIVE, i]
+                if alive == 0.0:
+                    break
+        for k in range(k_rec, n_rec):
+            for i in range(nl):
+                for s in range(N_SIGNALS):
+                    rec[i, k, s] = math.nan
+        for i in range(nl):
+            lane_finish(W, i, out)
+
+    run_block.__name__ = run_block.__qualname__ = f"run_block_{width}"
+    return physics(run_block)
+
+
+#: Block widths the kernel is built for: full blocks, and narrow ones for small batches.
+WIDTHS = (8, BLOCK)
+run_block_8 = make_run_block(8)
+run_block_64 = make_run_block(BLOCK)
+RUN_BLOCK = {8: run_block_8, BLOCK: run_block_64}
+run_block = run_block_64

@@ -1,0 +1,74 @@
+"""``pamtune params``: list, show and export parameter sets."""
+from __future__ import annotations
+
+import argparse
+
+from ._common import add_json_flag, print_json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("params", help="list, show or export parameter sets",
+                       description="List the shipped parameter sets, show one with units and the reason "
+                                   "for each default, or write one as a TOML config to start from.")
+    ps = p.add_subparsers(dest="params_command", metavar="ACTION")
+    a = ps.add_parser("list", help="names of the shipped parameter sets")
+    add_json_flag(a)
+    s = ps.add_parser("show", help="a parameter set with units, docs and reasons")
+    s.add_argument("name", help="a shipped set name or a TOML config path")
+    s.add_argument("--section", help="only this section (e.g. valve)")
+    s.add_argument("--reasons", action="store_true", help="also print why each default was chosen")
+    add_json_flag(s)
+    w = ps.add_parser("write", help="write a parameter set as a complete TOML config")
+    w.add_argument("name", help="a shipped set name or a TOML config path")
+    w.add_argument("out", help="output .toml path")
+    add_json_flag(w)
+    p.set_defaults(func=run, _parser=p)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import ConfigError
+    from ..params import available_sets, load_params
+    from ..params.spec import SECTIONS
+
+    action = args.params_command
+    if action is None:
+        args._parser.print_help()
+        return 0
+    if action == "list":
+        names = available_sets()
+        if args.json:
+            print_json({"sets": [{"name": n, "description": load_params(n).extra.get("meta", {}).get("description", "")}
+                                 for n in names]})
+        else:
+            for n in names:
+                print(f"{n:20s} {load_params(n).extra.get('meta', {}).get('description', '')}")
+        return 0
+    p = load_params(args.name)
+    if action == "write":
+        from pathlib import Path
+        Path(args.out).write_text(p.to_toml())
+        if args.json:
+            print_json({"written": args.out, "name": p.name})
+        else:
+            print(f"wrote {args.out}")
+        return 0
+    rows = p.table()
+    if args.section:
+        if args.section not in SECTIONS:
+            raise ConfigError("--section", args.section, "one of " + ", ".join(SECTIONS))
+        rows = [r for r in rows if r["key"].split(".")[0] == args.section]
+    if args.json:
+        print_json({"name": p.name, "source": p.source, "fields": rows})
+        return 0
+    print(f"parameter set {p.name!r} ({p.source})")
+    section = None
+    for r in rows:
+        sec = r["key"].split(".")[0]
+        if sec != section:
+            section = sec
+            print(f"\n[{sec}]")
+        val = r["value"] if isinstance(r["value"], str) else f"{r['value']:.6g}"
+        print(f"  {r['key'].split('.', 1)[1]:28s} {val:>14s} {r['unit']:12s} {r['doc']}")
+        if args.reasons and r["reason"]:
+            print(f"  {'':28s} {'':14s} {'':12s} why: {r['reason']}")
+    return 0

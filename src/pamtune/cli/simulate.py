@@ -1,0 +1,94 @@
+"""``pamtune simulate``: one closed-loop step response, its metrics and plot."""
+from __future__ import annotations
+
+import argparse
+
+from ._common import add_json_flag, print_json
+
+
+def add_overrides(p: argparse.ArgumentParser) -> None:
+    """``--set section.name=value`` (repeatable), shared by commands that take a config."""
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.NAME=VALUE",
+                   help="override one parameter, e.g. --set supply.gauge_pressure_pa=5e5 (repeatable)")
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``["a.b=1", "c.d=euler"]`` -> ``{"a.b": 1.0, "c.d": "euler"}``."""
+    from ..errors import ConfigError
+
+    out: dict = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError("--set", item, "SECTION.NAME=VALUE")
+        key, val = item.split("=", 1)
+        try:
+            out[key.strip()] = float(val)
+        except ValueError:
+            out[key.strip()] = val.strip()
+    return out
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="simulate one step response and print its metrics",
+                       description="Simulate the closed loop of CONFIG (a TOML file or a shipped set such "
+                                   "as thesis-table1) with the given PID gains; print IAE, ITAE, ISE, the "
+                                   "direct score (eq. 6.15-6.18) and step metrics; optionally plot.")
+    p.add_argument("config", nargs="?", default="thesis-table1", help="TOML config or set name (default thesis-table1)")
+    p.add_argument("--kp", type=float, help="proportional gain [1/unit]")
+    p.add_argument("--ki", type=float, help="integral gain [1/(unit s)]")
+    p.add_argument("--kd", type=float, help="derivative gain [s/unit]")
+    p.add_argument("--setpoint", type=float, help="set-point [m or deg]")
+    p.add_argument("--duration", type=float, help="simulated time [s]")
+    p.add_argument("--dt", type=float, help="physics step [s]")
+    p.add_argument("--method", choices=["euler", "rk4"], help="integrator")
+    p.add_argument("--backend", choices=["numba", "reference"], help="simulator backend")
+    add_overrides(p)
+    p.add_argument("--plot", metavar="PNG", help="write the step-response plot here")
+    p.add_argument("--csv", metavar="CSV", help="write the recorded trajectory here")
+    add_json_flag(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from ..params import load_params
+    from ..sim import simulate
+
+    params = load_params(args.config, parse_overrides(args.overrides))
+    kw = {}
+    if args.setpoint is not None:
+        kw["setpoint"] = args.setpoint
+    res = simulate(params, kp=args.kp, ki=args.ki, kd=args.kd, duration_s=args.duration, dt_s=args.dt,
+                   method=args.method, backend=args.backend, **kw)
+    gains = {k: float(getattr(args, k) if getattr(args, k) is not None else params[f"controller.{k}"])
+             for k in ("kp", "ki", "kd")}
+    keys = ["iae", "itae", "ise", "direct", "rise_time", "t98", "overshoot_pct", "t_settle", "steady_state_error",
+            "p_max"]
+    metrics = {k: res.metrics[k] for k in keys if k in res.metrics}
+    info = res.step_info()
+    if args.plot:
+        res.plot(args.plot, title=f"{params.name}: kp={gains['kp']:g} ki={gains['ki']:g} kd={gains['kd']:g}")
+    if args.csv:
+        names = list(res.signals)
+        np.savetxt(args.csv, np.column_stack([res.signals[n] for n in names]), delimiter=",",
+                   header=",".join(names), comments="")
+    if args.json:
+        print_json({"config": params.name, "gains": gains, "status": res.status, "metrics": metrics,
+                    "step_info": info, "plot": args.plot, "csv": args.csv})
+        return 0
+    unit = params.measurement_unit
+    print(f"{params.name}: kp={gains['kp']:g} ki={gains['ki']:g} kd={gains['kd']:g}  status={res.status}")
+    labels = {"iae": f"IAE [{unit} s]", "itae": f"ITAE [{unit} s^2]", "ise": f"ISE [{unit}^2 s]",
+              "direct": "direct score (eq 6.15-6.18) [s]", "rise_time": "rise time 10-90 % [s]",
+              "t98": "time to 98 % [s]", "overshoot_pct": "overshoot [%]", "t_settle": "settling time 2 % [s]",
+              "steady_state_error": f"steady-state error [{unit}]", "p_max": "peak gauge pressure [Pa]"}
+    for k, v in metrics.items():
+        print(f"  {labels.get(k, k):34s} {v:.6g}")
+    for k in ("RiseTime", "SettlingTime", "Overshoot", "SteadyStateValue"):
+        if k in info:
+            print(f"  step_info {k:24s} {info[k]:.6g}")
+    for path in (args.plot, args.csv):
+        if path:
+            print(f"wrote {path}")
+    return 0
