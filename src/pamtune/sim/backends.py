@@ -100,8 +100,9 @@ def run_numba(P, opts, dt, seeds, out, rec, threads: int | None = None) -> None:
 
     nmax = numba.config.NUMBA_NUM_THREADS
     nt = nmax if threads is None else max(1, min(int(threads), nmax))
-    numba.set_num_threads(nt)
     width = int(os.environ.get("PAMTUNE_WIDTH", 0)) or _width(P.shape[0], nt)
+    # no more threads than blocks: waking idle threads costs up to milliseconds on a busy machine
+    numba.set_num_threads(max(1, min(nt, -(-P.shape[0] // width))))
     args = (P, opts, float(dt), seeds, out, rec)
     fn = _entry(width, *_switches(opts), args)
     if fn is not None:
