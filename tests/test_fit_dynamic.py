@@ -109,6 +109,8 @@ GOOD = "# kp = 800\nexperiment,time_s,setpoint,position\n0,0.0,0,0\n0,0.001,0.02
     ("time_s,setpoint,position_furlong\n0,0,0\n0.001,0.02,0\n0.002,0.02,0\n", "unknown position unit 'furlong'"),
     ("time_h,setpoint,position\n0,0,0\n0.001,0.02,0\n0.002,0.02,0\n", "unknown time unit 'h'"),
     ("time_s,setpoint,position,pressure_gauge_atm\n0,0,0,0\n", "unknown pressure unit 'atm'"),
+    ("time_s,setpoint,position,pressure_gauge_bar\n0,0,0,0\n0.001,0.02,0,-1.5\n0.002,0.02,0,0\n",
+     "row 3, column 'pressure_gauge_bar': gauge pressure -150000 Pa is below vacuum"),
     ("time_s,setpoint,position\n0,0,0\n0.001,0.02,abc\n0.002,0.02,0\n", "not a number"),
     ("# only metadata\n", "no header"),
     ("time_s,setpoint,position\n", "no data rows"),

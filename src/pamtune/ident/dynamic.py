@@ -89,6 +89,8 @@ _POS_UNITS = {"m": ("m", 1.0), "mm": ("m", 1e-3), "um": ("m", 1e-6), "cm": ("m",
               "deg": ("deg", 1.0), "rad": ("deg", 180.0 / math.pi)}
 _P_UNITS = {"pa": 1.0, "kpa": 1e3, "mpa": 1e6, "bar": 1e5, "mbar": 1e2, "psi": 6894.757293168}
 _T_UNITS = {"s": 1.0, "ms": 1e-3}
+#: Gauge pressure of a perfect vacuum at standard atmosphere [Pa] (readings below it are impossible).
+_VACUUM_GAUGE_PA = 101325.0
 _META_FLOAT = ("kp", "ki", "kd", "position_noise_std", "pressure_noise_std", "step_time_s")
 
 
@@ -231,7 +233,7 @@ def parse_recording(text: str, source: str = "<text>", unit: str | None = None) 
     ------
     DataError
         Missing columns, empty or non-numeric values, NaN, negative or non-increasing time,
-        unknown units.
+        unknown units, gauge pressures below vacuum.
     """
     meta: dict[str, Any] = {}
     body: list[str] = []
@@ -298,6 +300,10 @@ def parse_recording(text: str, source: str = "<text>", unit: str | None = None) 
                 raise DataError(f"{source}: data row {lineno}, column '{header[j]}': {cell!r} is not a number") from None
             if not math.isfinite(v):
                 raise DataError(f"{source}: data row {lineno}, column '{header[j]}': value {cell!r} is not finite")
+            if kind == "pressure" and v * fac < -_VACUUM_GAUGE_PA:
+                raise DataError(f"{source}: data row {lineno}, column '{header[j]}': gauge pressure {v * fac:g} Pa "
+                                f"is below vacuum (allowed: >= -{_VACUUM_GAUGE_PA:g} Pa; small negative readings "
+                                f"from sensor noise are fine)")
             data[kind].append(v * fac)
     if not data["time"]:
         raise DataError(f"{source}: no data rows after the header")
