@@ -52,11 +52,20 @@ def _load() -> list[float]:
     return [round(v, 2) for v in os.getloadavg()]
 
 
-def _sweep(params, grid, out, *, chunk=None, threads=None, scheduler=None, workers=None, max_chunks=None):
+def _sweep(params, grid, out, *, chunk=None, threads=None, scheduler=None, workers=None, max_chunks=None, cap=None):
     from pamtune.sweep import SweepSettings, parse_grid, run_sweep
     s = SweepSettings(parse_grid(grid, force=True), objective="iae", chunk=chunk, threads=threads,
-                      scheduler=scheduler, workers=workers)
+                      scheduler=scheduler, workers=workers, cap=cap)
     return run_sweep(params, s, str(out), progress=False, max_chunks=max_chunks)
+
+
+def _cpu(scheduler: str | None) -> float:
+    """CPU seconds used so far by this process (all its threads) or by the cluster's workers."""
+    if scheduler is None:
+        return time.process_time()
+    from distributed import Client
+    with Client(scheduler) as c:
+        return float(sum(c.run(time.process_time).values()))
 
 
 def overhead(params, tmp: Path, scheduler: str | None, n_chunks: int, duration_s: float) -> dict:
@@ -73,17 +82,23 @@ def overhead(params, tmp: Path, scheduler: str | None, n_chunks: int, duration_s
             / s.chunks_computed, "load_before": load0, "load_after": _load()}
 
 
-def throughput(params, tmp: Path, stride: int, chunk: int, *, threads=None, scheduler=None, label="") -> dict:
+def throughput(params, tmp: Path, stride: int, chunk: int, *, threads=None, scheduler=None, label="",
+               cap=None) -> dict:
+    from pamtune.sweep import open_map
     grid = f"kp=0:1000:{stride},ki=0:1000:{stride},kd=1"
     load0 = _load()
-    s = _sweep(params, grid, tmp / f"tp-{label}-{time.time_ns()}.zarr", chunk=chunk, threads=threads,
-               scheduler=scheduler)
+    out = tmp / f"tp-{time.time_ns()}.zarr"
+    cpu0 = _cpu(scheduler)
+    s = _sweep(params, grid, out, chunk=chunk, threads=threads, scheduler=scheduler, cap=cap)
+    cpu_s = _cpu(scheduler) - cpu0
     rate = s.simulations / s.wall_s
     n_steps = int(round(params["scenario.duration_s"] / params["simulation.dt_s"]))
     return {"label": label, "mode": s.mode, "points": s.simulations, "chunks": s.chunks_computed,
             "chunk_points": chunk, "wall_s": s.wall_s, "sims_per_s": rate,
             "instance_steps_per_s": rate * n_steps, "overhead_per_chunk_s": s.overhead_per_chunk_s,
-            "optimum": s.optimum, "load_before": load0, "load_after": _load()}
+            "cpu_s": cpu_s, "sims_per_cpu_s": s.simulations / cpu_s, "slots": int(threads or s.workers or 1),
+            "optimum": s.optimum, "load_before": load0, "load_after": _load(), "cap": cap,
+            "capped_fraction": float(open_map(out).capped.mean()), "values": open_map(out).values}
 
 
 def resume_check(tmp: Path, duration_s: float) -> dict:
@@ -134,8 +149,12 @@ def main(argv=None) -> int:
     ap.add_argument("--overhead-chunks", type=int, default=100, help="chunks of the overhead run (default 100)")
     ap.add_argument("--overhead-duration", type=float, default=0.001, help="scenario length of the overhead run [s]")
     ap.add_argument("--skip-dask", action="store_true", help="no LocalCluster runs")
+    ap.add_argument("--skip-inproc", action="store_true", help="no in-process throughput runs (and no capped run)")
     ap.add_argument("--skip-1", action="store_true", help="no single-worker runs")
     ap.add_argument("--skip-resume", action="store_true", help="no kill/resume run")
+    ap.add_argument("--cap-factor", type=float, default=3.0,
+                    help="also run the subset (2 threads) with the IAE capped at this factor x the subset's optimum "
+                         "(exact below the cap, lower bounds above); 0: skip (default 3)")
     ap.add_argument("--full", action="store_true", help="also run the full 1001 x 1001 map (2 threads, in-process)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
@@ -161,12 +180,25 @@ def main(argv=None) -> int:
         res["overhead"].append(overhead(params, tmp, None, args.overhead_chunks, args.overhead_duration))
         say("overhead in-process:", res["overhead"][-1])
         configs = []
-        if not args.skip_1:
+        if args.skip_inproc:
+            pass
+        elif not args.skip_1:
             configs.append(("in-process, 1 thread", {"threads": 1}))
-        configs.append(("in-process, 2 threads", {"threads": 2}))
+        if not args.skip_inproc:
+            configs.append(("in-process, 2 threads", {"threads": 2}))
         for label, kw in configs:
             res["throughput"].append(throughput(params, tmp, args.stride, args.chunk, label=label, **kw))
-            say(label, res["throughput"][-1])
+            say(label, {k: v for k, v in res["throughput"][-1].items() if k != "values"})
+        exact = res["throughput"][-1] if res["throughput"] else None
+        if args.cap_factor > 0 and exact is not None:
+            cap = args.cap_factor * exact["optimum"]["cost"]
+            label = f"in-process, 2 threads, cap {args.cap_factor:g} x optimum"
+            t = throughput(params, tmp, args.stride, args.chunk, label=label, threads=2, cap=cap)
+            below = exact["values"] < cap
+            t["exact_below_cap"] = bool(np.array_equal(t["values"][below], exact["values"][below]))
+            t["same_optimum"] = t["optimum"] == exact["optimum"]
+            res["throughput"].append(t)
+            say(label, {k: v for k, v in t.items() if k != "values"})
         if not args.skip_dask:
             from distributed import LocalCluster
             for nw in ((1, 2) if not args.skip_1 else (2,)):
@@ -182,7 +214,7 @@ def main(argv=None) -> int:
                     t = throughput(params, tmp, args.stride, args.chunk, scheduler=cl.scheduler_address, label=label)
                     t["cluster_start_s"] = start_s
                     res["throughput"].append(t)
-                    say(label, t)
+                    say(label, {k: v for k, v in t.items() if k != "values"})
         if not args.skip_resume:
             res["resume"] = resume_check(tmp, 0.5)
             say("resume:", res["resume"])
@@ -197,21 +229,31 @@ def main(argv=None) -> int:
            for o in res["overhead"]}
     for t in res["throughput"]:
         key = "in-process" if t["mode"] == "in-process" else f"dask-{'2' if '2 worker' in t['label'] else '1'}"
+        t["overhead_used_ms"] = ovh.get(key, 0.0)
         extra = ovh.get(key, 0.0) * 1e-3 * full_chunks
         t["full_map_extrapolated_s"] = FULL_POINTS / t["sims_per_s"] + max(0.0, extra)
+        # the same process with its cores to itself: CPU seconds per simulation / slots
+        t["full_map_extrapolated_cpu_s"] = FULL_POINTS / t["sims_per_cpu_s"] / t["slots"] + max(0.0, extra)
     res["machine"]["load_at_end"] = _load()
+    for t in res["throughput"]:
+        t.pop("values", None)
     if args.json:
         print(json.dumps(res, indent=2, default=float))
         return 0
     print()
     print(f"thesis fig. 41 map: {FULL_POINTS} simulations x {n_steps} steps; subset kp, ki = 0:1000:{args.stride} "
           f"(machine: {os.cpu_count()} CPUs, shared; load averages shown)")
-    print(f"{'configuration':42s} {'sim/s':>9s} {'Msteps/s':>9s} {'subset wall':>11s} {'full map (EXTRAPOLATED)':>24s}"
-          f"  load")
+    print("full map EXTRAPOLATED from the subset: 'wall' = at the measured rate and load; 'cpu' = from the CPU "
+          "seconds per simulation, as if the slots (threads/workers) had their cores to themselves")
+    print(f"{'configuration':44s} {'sim/s':>7s} {'sim/cpu-s':>9s} {'subset wall':>11s} {'full, wall':>11s} "
+          f"{'full, cpu':>10s}  load")
     for t in res["throughput"]:
-        print(f"{t['label']:42s} {t['sims_per_s']:9.0f} {t['instance_steps_per_s'] / 1e6:9.1f} {t['wall_s']:10.1f}s "
-              f"{t['full_map_extrapolated_s']:12.0f} s ({t['full_map_extrapolated_s'] / 60:5.1f} min)  "
+        print(f"{t['label']:44s} {t['sims_per_s']:7.0f} {t['sims_per_cpu_s']:9.0f} {t['wall_s']:10.1f}s "
+              f"{t['full_map_extrapolated_s'] / 60:7.1f} min {t['full_map_extrapolated_cpu_s'] / 60:6.1f} min  "
               f"{t['load_before'][0]}->{t['load_after'][0]}")
+        if t.get("cap") is not None:
+            print(f"    cap = {t['cap']:.4g}: {100 * t['capped_fraction']:.1f} % of points capped (lower bounds); "
+                  f"exact below the cap: {t['exact_below_cap']}; same grid optimum: {t['same_optimum']}")
     for o in res["overhead"]:
         print(f"per-chunk overhead {o['mode']}{' ' + str(o.get('workers')) + ' worker(s)' if 'workers' in o else ''}: "
               f"{o['overhead_per_chunk_ms']:.1f} ms/chunk over {o['chunks']} chunks"
