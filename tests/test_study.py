@@ -275,6 +275,8 @@ def test_report_files(params, tmp_path):
     assert "Table 3 test 1" in md and "778.1981" in md
     d = res.to_dict()
     assert len(d["thesis"]) == 8 and all(math.isfinite(r["cost"]) for r in d["thesis"])
+    fig = res.plot(str(tmp_path / "conv.png"))
+    assert (tmp_path / "conv.png").stat().st_size > 0 and fig.axes[0].get_xlabel() == "evaluations"
     conv = res.convergence()
     assert conv["best_so_far"].shape == (16,) and np.all(np.diff(conv["best_so_far"]) <= 0)
     assert list(conv["rec_evals"]) == [8, 16]

@@ -45,9 +45,13 @@ def run_noisy(args: argparse.Namespace) -> int:
         raise ConfigError("--slow-seeds", args.slow_seeds, "an integer >= 1")
     if args.workers < 1:
         raise ConfigError("--workers", args.workers, "an integer >= 1")
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
     progress = (not args.json) and not args.no_progress and sys.stderr.isatty()
     res = run_benchmark(algs, budgets, args.seeds, problems=problems, slow_seeds=args.slow_seeds,
-                        workers=args.workers, progress=progress or args.progress, batch=args.batch)
+                        workers=args.workers, progress=progress or args.progress, batch=args.batch,
+                        seed_start=args.seed_start,
+                        journal=os.path.join(args.out, "runs.jsonl") if args.out else None)
     rows = summarise(res, reference=args.reference)
     table = markdown_table(rows, reference=args.reference)
     out: dict[str, Any] = {"config": res["config"], "true_minima": res["true_minima"],
@@ -87,6 +91,8 @@ def _register_noisy(sub: Any) -> None:
                    help="comma-separated names (default: every available one)")
     p.add_argument("--budgets", default="100,500", help="comma-separated evaluation budgets")
     p.add_argument("--seeds", type=int, default=20, help="paired seeds per algorithm (default 20)")
+    p.add_argument("--seed-start", type=int, default=0,
+                   help="first seed (default 0); report on seeds not used for development")
     p.add_argument("--slow-seeds", type=int, default=3,
                    help="seeds for the slow BO peers skopt and optuna-gp (default 3)")
     p.add_argument("--problems", default="J1,J2", help="comma-separated: J1, J2")

@@ -191,7 +191,7 @@ def run_one(algorithm: str, problem: str, budget: int, seed: int, batch: int = 1
             ci += 1
     return {"algorithm": algorithm, "problem": problem, "budget": budget, "seed": seed,
             "min_observed": min_obs, "checkpoints": cps, "regret": regrets, "value": values,
-            "x_rec": xr.tolist(), "overhead_ms_per_eval": 1e3 * t_opt / budget,
+            "batch": batch, "x_rec": xr.tolist(), "overhead_ms_per_eval": 1e3 * t_opt / budget,
             "recommend_ms": 1e3 * t_rec / max(n_rec, 1), "rule": opt.recommendation_rule,
             "done_at": done_at}
 
@@ -203,7 +203,8 @@ def _run_task(task: tuple) -> dict[str, Any]:
 def run_benchmark(algorithms: Sequence[str], budgets: Sequence[int], seeds: int,
                   problems: Sequence[str] = ("J1", "J2"), slow_seeds: int = 3,
                   workers: int = 1, progress: bool = False, batch: int = 1,
-                  options: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+                  options: dict[str, dict[str, Any]] | None = None,
+                  seed_start: int = 0, journal: str | None = None) -> dict[str, Any]:
     """Run every (problem, budget, algorithm, seed) combination.
 
     Parameters
@@ -211,7 +212,7 @@ def run_benchmark(algorithms: Sequence[str], budgets: Sequence[int], seeds: int,
     algorithms, budgets, problems : sequences
         What to run.
     seeds : int
-        Seeds 0..seeds-1 per combination.
+        Seeds ``seed_start .. seed_start + seeds - 1`` per combination.
     slow_seeds : int
         Seeds for :data:`SLOW_ALGORITHMS` (Bayesian optimisation costs seconds per step).
     workers : int
@@ -222,6 +223,12 @@ def run_benchmark(algorithms: Sequence[str], budgets: Sequence[int], seeds: int,
         Points per ask.
     options : dict, optional
         Per-algorithm options.
+    seed_start : int
+        First seed.  Develop on one seed range and report on another (the reported table in
+        docs/optimizers.md uses ``seed_start=1000``; development runs used ``seed_start=0``).
+    journal : str, optional
+        A JSON-lines file: every finished run is appended as it completes, and runs already in
+        the file are not run again (a killed benchmark resumes where it stopped).
 
     Returns
     -------
@@ -241,6 +248,8 @@ def run_benchmark(algorithms: Sequence[str], budgets: Sequence[int], seeds: int,
             raise ConfigError("--budgets", b, "comma-separated integers >= 1")
     if seeds < 1:
         raise ConfigError("--seeds", seeds, "an integer >= 1")
+    if isinstance(seed_start, bool) or not isinstance(seed_start, (int, np.integer)) or seed_start < 0:
+        raise ConfigError("--seed-start", seed_start, "an integer >= 0")
     options = options or {}
     tasks = []
     for pr in problems:
@@ -248,28 +257,59 @@ def run_benchmark(algorithms: Sequence[str], budgets: Sequence[int], seeds: int,
         for b in budgets:
             for a in algorithms:
                 ns = min(seeds, slow_seeds) if a in SLOW_ALGORITHMS else seeds
-                for s in range(ns):
+                for s in range(seed_start, seed_start + ns):
                     tasks.append((a, pr, int(b), s, batch, options.get(a)))
-    # slow ones first so the pool stays busy
-    tasks.sort(key=lambda t: (t[0] not in SLOW_ALGORITHMS, -t[2]))
+    # slow ones first so the pool stays busy; then seed by seed, so that a partial run (see
+    # ``journal``) holds every algorithm on the same first seeds
+    tasks.sort(key=lambda t: (t[0] not in SLOW_ALGORITHMS, t[3], -t[2], t[1], t[0]))
+    runs: list[dict[str, Any]] = []
+    jf = None
+    if journal is not None:
+        import json
+        import os
+
+        if os.path.exists(journal):
+            with open(journal) as fh:
+                for line in fh:
+                    try:
+                        runs.append(json.loads(line))
+                    except ValueError:  # a line cut by a kill
+                        pass
+        key = lambda t: (t[0], t[1], int(t[2]), int(t[3]), int(t[4]))
+        have = {(r["algorithm"], r["problem"], r["budget"], r["seed"], r.get("batch", 1)) for r in runs}
+        wanted = {key(t) for t in tasks}
+        runs = [r for r in runs if (r["algorithm"], r["problem"], r["budget"], r["seed"],
+                                    r.get("batch", 1)) in wanted]
+        tasks = [t for t in tasks if key(t) not in have]
+        jf = open(journal, "a")
     bar = None
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=len(tasks), desc="benchmark noisy", unit="run", file=__import__("sys").stderr)
-    runs: list[dict[str, Any]] = []
-    if workers <= 1:
-        for t in tasks:
-            runs.append(_run_task(t))
-            if bar:
-                bar.update(1)
-    else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-        with ProcessPoolExecutor(workers) as ex:
-            futs = [ex.submit(_run_task, t) for t in tasks]
-            for f in as_completed(futs):
-                runs.append(f.result())
-                if bar:
-                    bar.update(1)
+
+    def _done(r: dict[str, Any]) -> None:
+        runs.append(r)
+        if jf is not None:
+            import json
+
+            jf.write(json.dumps(r, default=float) + "\n")
+            jf.flush()
+        if bar:
+            bar.update(1)
+
+    try:
+        if workers <= 1:
+            for t in tasks:
+                _done(_run_task(t))
+        else:
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+            with ProcessPoolExecutor(workers) as ex:
+                futs = [ex.submit(_run_task, t) for t in tasks]
+                for f in as_completed(futs):
+                    _done(f.result())
+    finally:
+        if jf is not None:
+            jf.close()
     if bar:
         bar.close()
     runs.sort(key=lambda r: (r["problem"], r["budget"], r["algorithm"], r["seed"]))
@@ -277,7 +317,7 @@ def run_benchmark(algorithms: Sequence[str], budgets: Sequence[int], seeds: int,
             "true_minima": {pr: {"x": true_minimum(pr)[0], "f": true_minimum(pr)[1],
                                  "thesis_f": THESIS_MINIMA[pr]} for pr in problems},
             "config": {"algorithms": list(algorithms), "budgets": list(budgets), "seeds": seeds,
-                       "slow_seeds": slow_seeds, "problems": list(problems), "batch": batch,
+                       "slow_seeds": slow_seeds, "seed_start": seed_start, "problems": list(problems), "batch": batch,
                        "box": [-5.0, 5.0]}}
 
 

@@ -205,6 +205,45 @@ class TuneResult:
             lines.append(f"![{k}]({os.path.basename(p)})")
         return "\n".join(lines) + "\n"
 
+    def plot(self, path: str | None = None, ax: Any = None) -> Any:
+        """Convergence plot: best observed cost so far and the noise-free cost of the
+        recommendation after each batch, against evaluations.
+
+        Parameters
+        ----------
+        path : str, optional
+            Save the figure there (PNG, ...).
+        ax : matplotlib Axes, optional
+            Draw into these axes (default: a new figure).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        import matplotlib.pyplot as plt
+
+        conv = self.convergence()
+        if ax is None:
+            fig, ax = plt.subplots(figsize=(7, 4))
+        else:
+            fig = ax.figure
+        ax.plot(conv["evals"], conv["best_so_far"], label=f"{self.optimizer}: best observed so far")
+        if conv["rec_evals"].size:
+            ax.plot(conv["rec_evals"], conv["rec_cost"], "o-", ms=3,
+                    label=f"{self.optimizer}: recommended point, noise-free")
+        y = conv["best_so_far"]
+        if y.size and np.all(np.isfinite(y[-max(1, y.size // 2):])) and np.nanmin(y) > 0:
+            ax.set_yscale("log")
+        ax.set_xlabel("evaluations")
+        ax.set_ylabel(self.objective)
+        ax.set_title(f"{self.study_name}: {self.optimizer}, {self.objective}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        if path:
+            fig.savefig(path, dpi=110)
+        return fig
+
     def report(self, out_dir: str) -> dict[str, str]:
         """Write ``convergence.png``, ``response.png``, ``summary.md`` and ``result.json``.
 
@@ -229,21 +268,8 @@ class TuneResult:
         os.makedirs(out_dir, exist_ok=True)
         paths: dict[str, str] = {}
         conv = self.convergence()
-        fig, ax = plt.subplots(figsize=(7, 4))
-        ax.plot(conv["evals"], conv["best_so_far"], label="best observed so far")
-        if conv["rec_evals"].size:
-            ax.plot(conv["rec_evals"], conv["rec_cost"], "o-", ms=3, label="recommended point, noise-free")
-        y = conv["best_so_far"]
-        if y.size and np.all(np.isfinite(y[-max(1, y.size // 2):])) and np.nanmin(y) > 0:
-            ax.set_yscale("log")
-        ax.set_xlabel("evaluations")
-        ax.set_ylabel(self.objective)
-        ax.set_title(f"{self.study_name}: {self.optimizer}, {self.objective}")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
         paths["convergence"] = os.path.join(out_dir, "convergence.png")
-        fig.savefig(paths["convergence"], dpi=110)
+        fig = self.plot(paths["convergence"])
         plt.close(fig)
 
         p = self._study.params
