@@ -95,25 +95,36 @@ def test_pwm_duty_cycle_and_frequency():
     """The charging-capacitor model (eq 6.7-6.10) gives the commanded duty at f_mod."""
     f, dt = 100.0, 1e-5
     for duty in (0.1, 0.37, 0.5, 0.9):
-        q, on, ons, switches = 0.0, 1.0, 0, 0
-        nsteps = int(1.0 / dt)
-        for _ in range(nsteps):
-            q, new = pwm.pwm_step(q, on, duty, f, dt)
-            switches += new != on
-            on = new
-            ons += on
-        assert ons / nsteps == pytest.approx(duty, abs=2e-3)
-        assert switches / 2 == pytest.approx(f, abs=1.5)
-    assert pwm.pwm_step(0.3, 1.0, 0.0, f, dt) == (0.0, 0.0)
-    assert pwm.pwm_step(0.3, 0.0, 1.0, f, dt) == (0.0, 1.0)
+        for step in (dt, 7.3e-4):   # fine and coarse steps: toggles inside a step are located
+            q, on, ons, mean, switches = 0.0, 1.0, 0, 0.0, 0
+            nsteps = int(round(1.0 / step))
+            for _ in range(nsteps):
+                q, new, m = pwm.pwm_step(q, on, duty, f, step)
+                switches += new != on
+                on = new
+                ons += on
+                mean += m
+            assert mean / nsteps == pytest.approx(duty, abs=2e-3)
+            assert switches / 2 == pytest.approx(f, abs=1.5)
+            assert ons / nsteps == pytest.approx(duty, abs=0.08 if step > dt else 2e-3)
+    # a toggle half-way through a step: the mean output over the step is one half
+    q, on, m = pwm.pwm_step(0.9, 1.0, 0.5, 100.0, 1e-3)   # rate 200/s: full after 0.5 ms of 1 ms
+    assert on == 0.0 and m == pytest.approx(0.5) and q == pytest.approx(0.1)
+    assert pwm.pwm_step(0.3, 1.0, 0.0, f, dt) == (0.0, 0.0, 0.0)
+    assert pwm.pwm_step(0.3, 0.0, 1.0, f, dt) == (0.0, 1.0, 1.0)
 
 
-def test_valve_opening_first_order():
-    a = 0.0
+def test_valve_opening_first_order_exact():
+    a, tau, dt = 0.0, 1e-3, 1e-4
+    k, kbar = pwm.valve_filter(tau, dt)
+    means = []
     for _ in range(10):
-        a = pwm.valve_opening_step(a, 1.0, 1e-3, 1e-4)
-    assert a == pytest.approx(1 - 0.9**10)
-    assert pwm.valve_opening_step(0.2, 1.0, 0.0, 1e-4) == 1.0
+        a, mean = pwm.valve_opening_step(a, 1.0, k, kbar)
+        means.append(mean)
+    assert a == pytest.approx(1 - math.exp(-1e-3 / tau))          # exact at the step ends
+    # the step means integrate the exact opening: integral of 1 - exp(-t/tau) over 1 ms
+    assert sum(means) * dt == pytest.approx(1e-3 - tau * (1 - math.exp(-1.0)), rel=1e-9)
+    assert pwm.valve_opening_step(0.2, 1.0, *pwm.valve_filter(0.0, dt)) == (1.0, 1.0)
 
 
 def test_mass_spring_load_matches_eq_6_11():

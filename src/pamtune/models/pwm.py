@@ -10,6 +10,8 @@ Duty 0 and 1 are held off and on (the printed rates would be infinite).
 """
 from __future__ import annotations
 
+import math
+
 from ._jit import physics
 
 #: Duty cycles closer than this to 0 or 1 are treated as fully off / on.
@@ -18,47 +20,81 @@ DUTY_EPS = 1e-9
 
 @physics
 def pwm_step(q, on, duty, f_mod, dt):
-    """Advance the PWM capacitor by ``dt`` [s].
+    """Advance the PWM capacitor by ``dt``.
 
     Parameters
     ----------
     q : float
-        Capacitor charge in [0, 1).
+        Charge in [0, 1).
     on : float
-        Output state, 1.0 (on) or 0.0 (off).
+        Output state (1.0 on, 0.0 off).
     duty : float
-        Commanded duty cycle, clipped to [0, 1].
+        Duty cycle in [0, 1] (clipped).
     f_mod : float
         Modulation frequency [Hz].
     dt : float
-        Time step [s].
+        Step [s].
+
+    Returns
+    -------
+    (float, float, float)
+        The new charge, the new output state, and the output's mean over the step.
+
+    Notes
+    -----
+    A toggle inside the step is located exactly (the charge rises linearly), and the mean output
+    over the step is returned so that the valve sees the right on-time: without this, switching
+    instants are rounded to the step and the simulation converges only to first order in ``dt``
+    (at the thesis's dt = 1e-4 s that is an IAE error of several per cent). At most one toggle per
+    step is resolved (a PWM period is many steps long unless the duty is within ``f_mod dt`` of 0
+    or 1). Written without branches (conditions become 0/1 factors) so that the simulator's lane
+    loop vectorises.
+    """
+    d = min(max(duty, 0.0), 1.0)
+    # eq. 6.9 (on) and 6.10 (off) charging rates
+    r_on = f_mod / max(d, DUTY_EPS)
+    r_off = f_mod / max(1.0 - d, DUTY_EPS)
+    rate = on * r_on + (1.0 - on) * r_off
+    rate_next = on * r_off + (1.0 - on) * r_on
+    adv = rate * dt
+    qn = q + adv
+    full = (qn >= 1.0) * 1.0
+    theta = min(max((1.0 - q) / max(adv, 1e-300), 0.0), 1.0)  # fraction of the step before the toggle
+    q_after = min((1.0 - theta) * dt * rate_next, 1.0 - 1e-12)
+    q = full * q_after + (1.0 - full) * qn
+    on_new = on + full * (1.0 - 2.0 * on)
+    mean = full * (theta * on + (1.0 - theta) * on_new) + (1.0 - full) * on
+    # duty 0 and 1: hold off / on
+    modulating = (d > DUTY_EPS) * (d < 1.0 - DUTY_EPS) * 1.0
+    held = (d >= 1.0 - DUTY_EPS) * 1.0
+    return q * modulating, on_new * modulating + held, mean * modulating + held
+
+
+@physics
+def valve_filter(switching_time, dt):
+    """Coefficients of the valves' first-order opening over one step ``dt`` [s] with time constant
+    ``switching_time`` [s] (0 = instantaneous), exact for a command held over the step.
 
     Returns
     -------
     (float, float)
-        The new charge and output state.
-
-    Notes
-    -----
-    Written without branches (conditions become 0/1 factors) so that the simulator's lane loop
-    vectorises.
+        ``k = 1 - exp(-dt/tau)`` (the end-of-step update) and ``kbar = k tau/dt`` (the step-mean
+        weight); ``(1, 0)`` for ``tau = 0``.
     """
-    d = min(max(duty, 0.0), 1.0)
-    # eq. 6.9 (on) and 6.10 (off) charging rates
-    rate = on * (f_mod / max(d, DUTY_EPS)) + (1.0 - on) * (f_mod / max(1.0 - d, DUTY_EPS))
-    q = q + rate * dt
-    full = (q >= 1.0) * 1.0
-    q = q - full
-    on = on + full * (1.0 - 2.0 * on)
-    # duty 0 and 1: hold off / on
-    modulating = (d > DUTY_EPS) * (d < 1.0 - DUTY_EPS) * 1.0
-    return q * modulating, on * modulating + (d >= 1.0 - DUTY_EPS) * 1.0
+    tau = max(switching_time, 0.0)
+    k = 1.0 - math.exp(-dt / max(tau, 1e-300))
+    return k, k * tau / dt
 
 
 @physics
-def valve_opening_step(a, on, switching_time, dt):
-    """First-order opening of a valve towards its command ``on`` with time constant
-    ``switching_time`` [s] (0 = instantaneous). The MHJ10's switching time is not verified:
-    it is a parameter (default 1 ms)."""
-    k = min(dt / max(switching_time, 1e-300), 1.0)
-    return a + (on - a) * k
+def valve_opening_step(a, command, k, kbar):
+    """Advance a valve's opening fraction ``a`` towards ``command`` (the PWM output's mean over the
+    step) with the coefficients of :func:`valve_filter`. The MHJ10's switching time is not verified:
+    it is a parameter (default 1 ms).
+
+    Returns
+    -------
+    (float, float)
+        The opening at the end of the step and its mean over the step (what the flow sees).
+    """
+    return a + (command - a) * k, command + (a - command) * kbar

@@ -14,7 +14,7 @@ nothing in the physics needs to change.
 from __future__ import annotations
 
 import os
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -28,6 +28,44 @@ BLOCK = K.BLOCK
 _CACHE = os.environ.get("PAMTUNE_NO_CACHE", "") == ""
 # Fast-math flags that keep NaN/inf semantics (the divergence checks need them).
 _FASTMATH = {"contract", "arcp", "nsz", "afn", "reassoc"}
+
+
+def _sources_digest() -> str:
+    """Hash of every source file compiled into the kernel. numba's on-disk cache checks only the
+    file that defines the jitted function (this one), so an edited physics model would otherwise
+    be ignored until this file changed."""
+    import hashlib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    files = sorted([*root.glob("models/*.py"), root / "sim" / "kernel.py", root / "control" / "pid.py",
+                    Path(__file__).resolve()])
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:20]
+
+
+def _drop_stale_cache(dispatcher: Any) -> None:
+    """Delete the kernel's cached machine code if it was compiled from other sources."""
+    from pathlib import Path
+
+    try:
+        path = Path(dispatcher._cache._cache_path)
+    except AttributeError:  # pragma: no cover - no cache (PAMTUNE_NO_CACHE) or numba internals changed
+        return
+    digest = _sources_digest()
+    stamp = path / "pamtune-kernel.digest"
+    try:
+        if stamp.is_file() and stamp.read_text() == digest:
+            return
+        for f in path.glob("backends._compile_numba.locals.batch-*"):
+            f.unlink(missing_ok=True)
+        path.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(digest)
+    except OSError:  # pragma: no cover - read-only cache location: numba will not cache either
+        pass
 
 
 def _compile_numba() -> Callable:
@@ -56,6 +94,8 @@ def _compile_numba() -> Callable:
                 else:
                     block_64(P[s:e], opts, dt, seeds[s:e], out[s:e], rec[s:e], method, law, corr)
 
+        if _CACHE:
+            _drop_stale_cache(batch)
         _numba_batch = batch
     return _numba_batch
 
@@ -118,9 +158,10 @@ def run_reference(P, opts, dt, seeds, out, rec, threads: int | None = None) -> N
 
 
 def _reference_blocks(P, opts, dt, seeds, out, rec, n):
-    for s in range(0, n, BLOCK):
-        e = min(s + BLOCK, n)
-        K.run_block(P[s:e], opts, float(dt), seeds[s:e], out[s:e], rec[s:e], *_switches(opts))
+    w = 8  # narrow blocks: the interpreter pays for every lane, padded or not
+    for s in range(0, n, w):
+        e = min(s + w, n)
+        K.RUN_BLOCK[w](P[s:e], opts, float(dt), seeds[s:e], out[s:e], rec[s:e], *_switches(opts))
 
 
 BACKENDS: dict[str, Callable] = {"numba": run_numba, "reference": run_reference}

@@ -35,7 +35,7 @@ from ..models.gas import pressure
 from ..models.geometry import volume
 from ..models.loads import acceleration, muscle_length
 from ..models.muscle import tension
-from ..models.pwm import pwm_step, valve_opening_step
+from ..models.pwm import pwm_step, valve_filter, valve_opening_step
 from ..models.valves import flow
 from ..params.spec import KERNEL_INDEX
 
@@ -85,11 +85,11 @@ STATE_NAMES = ["q", "qd", "m", "pwm_q_fill", "pwm_on_fill", "pwm_q_exh", "pwm_on
                "duty_fill", "duty_exh", "u", "integ", "e_prev", "y_prev", "y_meas", "first",
                "iae", "itae", "ise", "t98", "t10", "t90", "t_last", "t_settle", "os", "peak", "t_peak",
                "p_max", "status", "active", "tension", "p_gauge", "t_end", "y0", "step_size", "direction",
-               "buf_pos"]
+               "buf_pos", "valve_k", "valve_kbar"]
 (S_Q, S_QD, S_M, S_PQF, S_PONF, S_PQE, S_PONE, S_AF, S_AE, S_DF, S_DE, S_U, S_INTEG, S_EPREV,
  S_YPREV, S_YMEAS, S_FIRST, S_IAE, S_ITAE, S_ISE, S_T98, S_T10, S_T90, S_TLAST, S_TSET, S_OS,
  S_PEAK, S_TPEAK, S_PMAX, S_STATUS, S_ACTIVE, S_TENSION, S_PG, S_TEND, S_Y0, S_STEP, S_DIR,
- S_BUFPOS) = range(N_PARAMS, N_PARAMS + len(STATE_NAMES))
+ S_BUFPOS, S_VK, S_VKBAR) = range(N_PARAMS, N_PARAMS + len(STATE_NAMES))
 N_STATE = len(STATE_NAMES)
 #: Rows of the work matrix W: parameters, then states.
 N_ROWS = N_PARAMS + N_STATE
@@ -224,17 +224,16 @@ def lane_plant(W, i, t, dt, method, law, stop_cross, cap_metric):
     are frozen.
     """
     f_pwm = W[I_FPWM, i]
-    tau_v = W[I_VTAU, i]
-    qf, onf = pwm_step(W[S_PQF, i], W[S_PONF, i], W[S_DF, i], f_pwm, dt)
-    qe, one = pwm_step(W[S_PQE, i], W[S_PONE, i], W[S_DE, i], f_pwm, dt)
+    qf, onf, mean_f = pwm_step(W[S_PQF, i], W[S_PONF, i], W[S_DF, i], f_pwm, dt)
+    qe, one, mean_e = pwm_step(W[S_PQE, i], W[S_PONE, i], W[S_DE, i], f_pwm, dt)
     W[S_PQF, i] = qf
     W[S_PONF, i] = onf
     W[S_PQE, i] = qe
     W[S_PONE, i] = one
-    af = valve_opening_step(W[S_AF, i], onf, tau_v, dt)
-    ae = valve_opening_step(W[S_AE, i], one, tau_v, dt)
-    W[S_AF, i] = af
-    W[S_AE, i] = ae
+    af_end, af = valve_opening_step(W[S_AF, i], mean_f, W[S_VK, i], W[S_VKBAR, i])
+    ae_end, ae = valve_opening_step(W[S_AE, i], mean_e, W[S_VK, i], W[S_VKBAR, i])
+    W[S_AF, i] = af_end
+    W[S_AE, i] = ae_end
     q = W[S_Q, i]
     qd = W[S_QD, i]
     m = W[S_M, i]
@@ -384,6 +383,7 @@ def make_run_block(width):
         any_noise = False
         for i in range(width):
             lane_init(W, R, buf, i, seeds[min(i, nl - 1)])
+            W[S_VK, i], W[S_VKBAR, i] = valve_filter(W[I_VTAU, i], dt)
             if W[I_NOISE, i] > 0.0:
                 any_noise = True
         k_rec = 0
