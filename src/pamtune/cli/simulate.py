@@ -63,9 +63,10 @@ def run(args: argparse.Namespace) -> int:
                    method=args.method, backend=args.backend, **kw)
     gains = {k: float(getattr(args, k) if getattr(args, k) is not None else params[f"controller.{k}"])
              for k in ("kp", "ki", "kd")}
-    keys = ["iae", "itae", "ise", "direct", "rise_time", "t98", "overshoot_pct", "t_settle", "steady_state_error",
-            "p_max"]
-    metrics = {k: res.metrics[k] for k in keys if k in res.metrics}
+    keys = ["iae", "itae", "ise", "direct", "rise_time", "t98", "overshoot_pct", "t_settle", "final_y",
+            "max_pressure_pa"]
+    metrics = {k: res.metrics[k] for k in keys}
+    metrics["steady_state_error"] = res.metrics["setpoint"] - res.metrics["final_y"]
     info = res.step_info()
     if args.plot:
         res.plot(args.plot, title=f"{params.name}: kp={gains['kp']:g} ki={gains['ki']:g} kd={gains['kd']:g}")
@@ -82,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
     labels = {"iae": f"IAE [{unit} s]", "itae": f"ITAE [{unit} s^2]", "ise": f"ISE [{unit}^2 s]",
               "direct": "direct score (eq 6.15-6.18) [s]", "rise_time": "rise time 10-90 % [s]",
               "t98": "time to 98 % [s]", "overshoot_pct": "overshoot [%]", "t_settle": "settling time 2 % [s]",
-              "steady_state_error": f"steady-state error [{unit}]", "p_max": "peak gauge pressure [Pa]"}
+              "steady_state_error": f"set-point - final output [{unit}]", "final_y": f"final output [{unit}]",
+              "max_pressure_pa": "peak gauge pressure [Pa]"}
     for k, v in metrics.items():
         print(f"  {labels.get(k, k):34s} {v:.6g}")
     for k in ("RiseTime", "SettlingTime", "Overshoot", "SteadyStateValue"):
