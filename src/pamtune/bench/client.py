@@ -237,6 +237,8 @@ class BenchEvaluator:
     """
 
     noisy = True
+    #: One experiment at a time (the bench is one plant).
+    preferred_batch = 1
 
     def __init__(self, url: str, params: Any, objective: Any = "iae", names: Sequence[str] = ("kp", "ki", "kd"),
                  secret: bytes | str | None = None, profile: Sequence[Sequence[float]] | None = None,
@@ -249,6 +251,7 @@ class BenchEvaluator:
         if bad or not self.names:
             raise ConfigError("names", names, "a non-empty subset of kp, ki, kd")
         self.objective = objectives.get(objective)
+        self.objective_name = getattr(self.objective, "name", str(objective))
         p = self.params
         sp = p["scenario.setpoint"]
         if profile is None:
@@ -278,7 +281,7 @@ class BenchEvaluator:
             gains = {k: float(self.params[f"controller.{k}"]) for k in ("kp", "ki", "kd")}
             gains.update({n: float(v) for n, v in zip(self.names, row)})
             try:
-                res = self.client.run_trial(tid, gains, self.profile, self.duration_s)
+                res = self._run(tid, gains)
             except BenchRefused as exc:
                 if exc.code == "fault":
                     raise  # a latched fault needs a person; the study stops and resumes later
@@ -294,9 +297,56 @@ class BenchEvaluator:
         return _eval_result_cls()(costs, status, metrics,
                                   {"bench_status": [r.get("status") for r in results]})
 
+    def _run(self, trial_id: str, gains: Mapping[str, float]) -> dict[str, Any]:
+        return self.client.run_trial(trial_id, gains, self.profile, self.duration_s)
+
+    def describe(self) -> dict[str, Any]:
+        """What a resumed study compares (not the URL: a bench may come back on another port)."""
+        return {"kind": "bench", "objective": self.objective_name, "names": self.names,
+                "profile": [list(p) for p in self.profile], "duration_s": self.duration_s}
+
     def close(self) -> None:
         """Close the connection."""
         self.client.close()
 
 
-__all__ = ["BenchClient", "BenchEvaluator", "BenchError", "BenchUnavailable", "BenchRefused", "STATUS_FAULT"]
+class OfflineBenchEvaluator(BenchEvaluator):
+    """:class:`BenchEvaluator` on an in-process :class:`~pamtune.bench.server.OfflineBench`.
+
+    The same experiments, costing and status codes as on ``pamtune bench serve --driver
+    virtual``, without sockets and faster than real time; :attr:`bench_time` accumulates the
+    plant seconds of each experiment and of the reset after it (``experiment_s``, ``reset_s``
+    lists), so a caller can add the optimiser's compute time the reset does not hide.
+
+    Parameters
+    ----------
+    params, objective, names, profile, duration_s
+        As :class:`BenchEvaluator`.
+    seed : int, optional
+        Seed of the virtual bench's sensor and disturbance models.
+    rate_hz : float, optional
+        Control rate of the virtual bench.
+    """
+
+    def __init__(self, params: Any, objective: Any = "iae", names: Sequence[str] = ("kp", "ki", "kd"),
+                 profile: Sequence[Sequence[float]] | None = None, duration_s: float | None = None,
+                 seed: int | None = None, rate_hz: float | None = None):
+        from .server import OfflineBench
+        super().__init__("tcp://127.0.0.1:1", params, objective, names, profile=profile, duration_s=duration_s)
+        self.bench = OfflineBench(self.params, seed=seed, rate_hz=rate_hz)
+        self.experiment_s: list[float] = []
+        self.reset_s: list[float] = []
+
+    def _run(self, trial_id: str, gains: Mapping[str, float]) -> dict[str, Any]:
+        if self.bench.server.state == "fault":
+            raise BenchRefused("fault", f"fault latched ({self.bench.server.fault_reason})")
+        res, te, tr = self.bench.run(trial_id, gains, self.profile, self.duration_s)
+        self.experiment_s.append(te)
+        self.reset_s.append(tr)
+        return res
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "kind": "offline-bench"}
+
+
+__all__ = ["BenchClient", "BenchEvaluator", "OfflineBenchEvaluator", "BenchError", "BenchUnavailable", "BenchRefused", "STATUS_FAULT"]

@@ -332,6 +332,9 @@ class VirtualDriver(Driver):
         if v is None:
             return {}
         d = v.sample()
+        if d["start_offset"]:
+            # the reset state: the load comes to rest a little off its nominal rest position
+            self.reset_plant(d["start_offset"])
         self.plant.vary(d["supply_factor"], d["friction_factor"])
         return d
 

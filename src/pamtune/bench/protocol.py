@@ -306,6 +306,12 @@ class ReplayGuard:
         self.max_nonces = int(max_nonces)
         self._seen: OrderedDict[str, float] = OrderedDict()
 
+    def remember(self, nonce: str, ts: float) -> None:
+        """Treat ``nonce`` (used at time ``ts``) as seen: nonces of state-changing requests are
+        journalled and remembered across a server restart."""
+        self._seen[str(nonce)] = float(ts)
+        self._seen.move_to_end(str(nonce), last=False)
+
     def check(self, msg: Mapping[str, Any], now: float | None = None) -> str:
         """Verify ``msg``; returns its nonce.
 

@@ -141,6 +141,19 @@ class Journal:
         self._fh.close()
 
 
+class _NoJournal:
+    """Stand-in journal of a server without a state folder (offline benchmarks): durable at once."""
+
+    def __init__(self, on_durable: Any):
+        self.on_durable = on_durable
+
+    def append(self, rec: Mapping[str, Any]) -> None:
+        self.on_durable(dict(rec))
+
+    def close(self) -> None:
+        pass
+
+
 @dataclass
 class Experiment:
     """The running experiment's state and recording."""
@@ -197,7 +210,7 @@ class BenchServer:
                  secret: bytes | None = None, realtime_factor: float = 1.0, state_dir: str | os.PathLike = "bench-state",
                  tick_log: str | os.PathLike | None = None, rate_hz: float | None = None,
                  replay_window_s: float = 30.0):
-        if host not in LOOPBACK and not secret:
+        if host is not None and host not in LOOPBACK and not secret:
             raise ConfigError("--host", host, "127.0.0.1 (loopback) unless a shared secret is given (--secret-file)")
         if secret is not None and len(secret) < 16:
             raise ConfigError("secret", f"{len(secret)} bytes", "a shared secret of at least 16 bytes")
@@ -216,7 +229,7 @@ class BenchServer:
         self.secret = secret
         self.guard = pr.ReplayGuard(secret, replay_window_s) if secret else None
         self.max_frame = int(b.get("max_frame_bytes", pr.MAX_FRAME_BYTES))
-        self.lock = threading.Lock()
+        self.lock = threading.RLock()
         self.state = "idle"
         self.fault_reason: str | None = None
         self.results: dict[str, dict[str, Any]] = {}
@@ -232,17 +245,29 @@ class BenchServer:
         self._reset_t0 = 0.0
         self._reset_window: deque = deque()
         self._hold: tuple[PID, float] | None = None
-        self.state_dir = Path(state_dir)
-        self._recover()
-        self.journal = Journal(self.state_dir / "journal.jsonl", self._durable)
+        self.state_dir = Path(state_dir) if state_dir is not None else None
+        self._interrupted: list[str] = []
+        self._reset_nonces: list[tuple[str, float]] = []
+        self._nonce: str | None = None  # nonce of the request being handled (network thread)
+        if self.state_dir is not None:
+            self._recover()
+            self.journal: Journal | _NoJournal = Journal(self.state_dir / "journal.jsonl", self._durable)
+        else:
+            self.journal = _NoJournal(self._durable)
+        if self.guard is not None:
+            for nonce, ts in self._reset_nonces:
+                self.guard.remember(nonce, ts)
         for tid in self._interrupted:
             self.journal.append({"event": "interrupted", "trial_id": tid, "wall": time.time()})
+        if self.state == "fault":
+            log.error("bench: starting with the fault latched before the restart (%s); vented until a 'reset' "
+                      "request", self.fault_reason)
         self._tick_fh = open(tick_log, "w", newline="") if tick_log else None
         self._tick_csv = csv.writer(self._tick_fh) if self._tick_fh else None
         if self._tick_csv:
             self._tick_csv.writerow(TICK_FIELDS)
-        self._srv = self._make_tcp(host, port)
-        self.address = self._srv.server_address[:2]
+        self._srv = self._make_tcp(host, port) if host is not None else None
+        self.address = self._srv.server_address[:2] if self._srv is not None else None
         self._threads: list[threading.Thread] = []
 
     # ---- persistence ---------------------------------------------------------------------------
@@ -260,7 +285,15 @@ class BenchServer:
                 accepted.pop(tid, None)
             elif rec.get("event") == "interrupted":
                 accepted.pop(tid, None)
+            elif rec.get("event") == "fault":
+                self.state, self.fault_reason = "fault", str(rec.get("reason"))
+            elif rec.get("event") == "fault_cleared":
+                self.state, self.fault_reason = "idle", None
+                if rec.get("nonce"):
+                    self._reset_nonces.append((str(rec["nonce"]), float(rec.get("ts", rec.get("wall", 0.0)))))
         self._interrupted = list(accepted)
+        if self.state == "fault":
+            self.fault_reason = f"{self.fault_reason} (latched before a restart)"
         if self.results or self._interrupted:
             log.info("journal: %d stored results, %d interrupted trials (will re-run on request)",
                      len(self.results), len(self._interrupted))
@@ -320,7 +353,7 @@ class BenchServer:
                     nonce = self.guard.check(msg)
                 else:
                     nonce = (msg.get("auth") or {}).get("nonce")
-                body = self._handle(msg["type"], msg["body"])
+                body = self._handle(msg["type"], msg["body"], msg.get("auth") if self.guard is not None else None)
                 self._reply(sock, "reply", body, nonce)
             except pr.ProtocolError as exc:
                 self._reject(exc.code, exc.message, peer)
@@ -342,7 +375,7 @@ class BenchServer:
             return {"ok": True, "state": "queued"}
         return None
 
-    def _handle(self, mtype: str, body: dict[str, Any]) -> dict[str, Any]:
+    def _handle(self, mtype: str, body: dict[str, Any], auth: Mapping[str, Any] | None = None) -> dict[str, Any]:
         with self.lock:
             self.last_request_wall = time.monotonic()
             self.counters["requests"] += 1
@@ -358,7 +391,7 @@ class BenchServer:
             if mtype in ("status", "heartbeat"):
                 return self._status_body(full=mtype == "status")
             if mtype == "reset":
-                self._cmds.put(("reset", None))
+                self._cmds.put(("reset", {"nonce": auth.get("nonce"), "ts": auth.get("ts")} if auth else {}))
                 return {"ok": True, "state": self.state, "message": "fault reset requested"}
             if mtype == "abort":
                 self._cmds.put(("abort", "client_abort"))
@@ -406,6 +439,8 @@ class BenchServer:
         self.state = "fault"
         self.fault_reason = reason
         self.driver.set_duties(0.0, 1.0)
+        self.counters["faults"] = self.counters.get("faults", 0) + 1
+        self.journal.append({"event": "fault", "reason": reason, "wall": time.time()})
         log.error("bench: FAULT latched: %s (valves vented; send 'reset' to clear)", reason)
 
     def _finish(self, status: str) -> None:
@@ -433,6 +468,14 @@ class BenchServer:
         else:
             self.driver.set_duties(0.0, 1.0)
 
+    def _out(self, u: float) -> tuple[float, float]:
+        """Command the valves for PID output ``u``, clamped to the duty limit whatever the PID says."""
+        dmax = self.limits.duty_max
+        df = min(max(u, 0.0), dmax) if math.isfinite(u) else 0.0
+        de = min(max(-u, 0.0), dmax) if math.isfinite(u) else 1.0
+        self.driver.set_duties(df, de)
+        return df, de
+
     def _make_pid(self, g: Mapping[str, float]) -> PID:
         p = self.params
         return PID(g["kp"], g["ki"], g["kd"], u_lim=self.limits.duty_max, anti_windup=p["controller.anti_windup"],
@@ -459,6 +502,7 @@ class BenchServer:
                 return
             if cmd == "reset" and self.state == "fault":
                 log.warning("bench: fault %s cleared by request; resetting", self.fault_reason)
+                self.journal.append({"event": "fault_cleared", "reason": self.fault_reason, "wall": time.time(), **(arg or {})})
                 self.fault_reason = None
                 self._start_reset(now)
             elif cmd == "abort" and self.state == "running":
@@ -470,7 +514,8 @@ class BenchServer:
         sp, u, df, de, safety = math.nan, 0.0, 0.0, 1.0, ""
         with self.lock:
             idle_s = time.monotonic() - self.last_request_wall
-        if self.state == "idle" and self.pending is not None:
+        fresh = r.ok and math.isfinite(r.value) and r.age_s <= self.limits.sensor_timeout_s
+        if self.state == "idle" and self.pending is not None and fresh:  # no start without a live sensor
             with self.lock:
                 body, self.pending = self.pending, None
                 g = body["gains"]
@@ -491,8 +536,7 @@ class BenchServer:
                 t_rel = now - ex.t_start
                 sp = ex.setpoint(t_rel)
                 u = ex.pid.update(sp, r.value, dt)
-                df, de = max(u, 0.0), max(-u, 0.0)
-                self.driver.set_duties(df, de)
+                df, de = self._out(u)
                 rec = ex.rec
                 for k, v in (("t", t_rel), ("setpoint", sp), ("y", r.value), ("u", u), ("duty_fill", df),
                              ("duty_exh", de), ("pressure_pa", r.pressure_pa), ("dt", dt), ("y_true", r.y_true)):
@@ -512,8 +556,7 @@ class BenchServer:
                     pid, target = self._hold
                     sp = target
                     u = pid.update(target, r.value, dt)
-                    df, de = max(u, 0.0), max(-u, 0.0)
-                    self.driver.set_duties(df, de)
+                    df, de = self._out(u)
                 w = self._reset_window
                 w.append((now, r.value))
                 while w and w[0][0] < now - self.limits.rest_window_s:
@@ -590,15 +633,19 @@ class BenchServer:
         """Start the control loop and the request server (non-blocking)."""
         t1 = threading.Thread(target=self._loop, name="bench-control", daemon=True)
         t1.start()
-        t2 = threading.Thread(target=self._srv.serve_forever, kwargs={"poll_interval": 0.1}, name="bench-net", daemon=True)
-        t2.start()
-        self._threads = [t1, t2]
+        self._threads = [t1]
+        if self._srv is not None:
+            t2 = threading.Thread(target=self._srv.serve_forever, kwargs={"poll_interval": 0.1}, name="bench-net",
+                                  daemon=True)
+            t2.start()
+            self._threads.append(t2)
 
     def stop(self) -> None:
         """Stop everything, vent, flush the journal and the tick log."""
         self._stop.set()
-        self._srv.shutdown()
-        self._srv.server_close()
+        if self._srv is not None:
+            self._srv.shutdown()
+            self._srv.server_close()
         for t in self._threads:
             t.join(timeout=5)
         try:
@@ -607,6 +654,90 @@ class BenchServer:
             self.journal.close()
             if self._tick_fh:
                 self._tick_fh.close()
+
+
+class OfflineBench:
+    """The bench server's state machine driven synchronously on a simulated clock: no sockets,
+    no threads, no journal; for benchmarks that need thousands of experiments.
+
+    Every tick runs :meth:`BenchServer._tick` (the same state machine, PID, safety checks,
+    reset-until-at-rest logic) on the same :class:`~pamtune.bench.drivers.VirtualDriver` (plant,
+    sensor, variation and PWM-jitter models) that ``pamtune bench serve --driver virtual`` uses;
+    only the clock differs (ticks exactly ``1/rate_hz`` apart, as fast as the CPU allows).
+
+    Parameters
+    ----------
+    params : ParameterSet
+    seed : int, optional
+        Seed of the sensor and disturbance models.
+    rate_hz : float, optional
+        Control rate (default as :class:`BenchServer`).
+    """
+
+    def __init__(self, params: Any, seed: int | None = None, rate_hz: float | None = None):
+        from .drivers import VirtualDriver
+        self.driver = VirtualDriver(params, seed=seed)
+        self.server = BenchServer(params, self.driver, host=None, state_dir=None, rate_hz=rate_hz)
+        self.Ts = self.server.Ts
+        self.k = 0
+        self.driver.start(0.0)
+        self.driver.set_duties(0.0, 1.0)
+        self._last = 0.0
+        while self.now < 0.5:  # the sensor stream starts (camera frames arrive) before any request
+            self.step()
+
+    @property
+    def now(self) -> float:
+        """Plant time [s]."""
+        return self.k * self.Ts
+
+    def step(self) -> None:
+        """One control tick."""
+        now = self.now
+        self.driver.advance(now)
+        r = self.driver.read(now)
+        self.server._tick(now, now - self._last, r)
+        self._last = now
+        self.k += 1
+
+    def run(self, trial_id: str, gains: Mapping[str, float], profile: Any, duration_s: float,
+            max_s: float = 3600.0) -> tuple[dict[str, Any], float, float]:
+        """Run one experiment and the reset after it.
+
+        Returns
+        -------
+        result : dict
+            The trial result, as a client of the server receives it.
+        experiment_s, reset_s : float
+            Plant seconds from the start of the experiment to its result, and from the result
+            until the bench was at rest and idle again (or faulted).
+        """
+        srv = self.server
+        body = {"trial_id": str(trial_id), "gains": {k: float(gains[k]) for k in ("kp", "ki", "kd")},
+                "profile": [[float(t), float(v)] for t, v in profile], "duration_s": float(duration_s)}
+        pr.validate(body, pr.BODIES["run"], "body.")
+        with srv.lock:
+            srv.last_request_wall = time.monotonic()
+            st = srv._handle_run(body)
+        t0 = self.now
+        while trial_id not in srv.results:
+            if self.now - t0 > max_s:
+                raise RuntimeError(f"offline bench: trial {trial_id} did not finish in {max_s} s of plant time")
+            with srv.lock:
+                srv.last_request_wall = time.monotonic()
+            self.step()
+        t1 = self.now
+        while srv.state not in ("idle", "fault"):
+            self.step()
+        del st
+        return srv.results[trial_id], t1 - t0, self.now - t1
+
+    def reset_fault(self) -> None:
+        """Clear a latched fault (as a ``reset`` request would) and let the bench reset."""
+        self.server._cmds.put(("reset", {}))
+        self.step()
+        while self.server.state not in ("idle", "fault"):
+            self.step()
 
 
 def read_secret(path: str | os.PathLike) -> bytes:
@@ -620,4 +751,4 @@ def read_secret(path: str | os.PathLike) -> bytes:
     return data
 
 
-__all__ = ["BenchServer", "Clock", "Journal", "TICK_FIELDS", "read_secret"]
+__all__ = ["BenchServer", "OfflineBench", "Clock", "Journal", "TICK_FIELDS", "read_secret"]

@@ -80,6 +80,8 @@ class VirtualPlant:
         self.t = 0.0
         self.duties = (0.0, 0.0)
         self.reset_state()
+        # compile (or load from the cache) now, not inside the first control tick
+        advance_lane(self.W.copy(), 0.0, self.dt, 0, 0.0, 1.0, self.method, self.law)
 
     def reset_state(self, start_offset: float = 0.0) -> None:
         """Put the plant at rest at its initial position (plus ``start_offset`` in output units)."""

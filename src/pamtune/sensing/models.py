@@ -403,7 +403,8 @@ def from_config(table: Mapping[str, Any] | None, load_type: str = "arm", seed: i
         cap = CapacitiveSensor(seed=kids[1], **sub("capacitive")) if sensor == "capacitive" else None
         enc = EncoderModel(**sub("encoder")) if sensor == "encoder" else None
         var_t = t.get("variation", {})
-        var = None if var_t is False else PlantVariation(seed=int(kids[2].integers(2**62)), **(var_t or {}))
+        var_kw = {"reset_std": 0.2 if load_type == "arm" else 2e-4, **(var_t or {})}
+        var = None if var_t is False else PlantVariation(seed=int(kids[2].integers(2**62)), **var_kw)
     except TypeError as exc:
         raise ConfigError("bench.virtual", str(exc), "the documented keys (see pamtune.sensing.models.from_config)") from None
     js = float(t.get("pwm_jitter_s", 0.002))
