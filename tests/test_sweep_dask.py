@@ -123,3 +123,20 @@ def test_sigkill_mid_sweep_then_resume(tmp_path):
     run_sweep(p1, SweepSettings(parse_grid("kp=0:5900:100,ki=0:635:5,kd=1"), chunk=128), ref, progress=False)
     np.testing.assert_array_equal(open_map(out).values, open_map(ref).values)
     np.testing.assert_array_equal(open_map(out).status, open_map(ref).status)
+
+
+def test_cli_scheduler_local_starts_its_own_cluster(tmp_path):
+    """``pamtune sweep --scheduler local --workers 2``: a LocalCluster of 2 processes, same array."""
+    out = str(tmp_path / "cli.zarr")
+    r = subprocess.run([sys.executable, "-m", "pamtune", "sweep", "thesis-table1",
+                        "--grid", "kp=0:1000:250,ki=0;400,kd=1", "--duration", "0.3", "--chunk", "4",
+                        "--scheduler", "local", "--workers", "2", "--out", out,
+                        "--json"], capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr[-2000:]
+    d = json.loads(r.stdout)
+    assert d["mode"] == "dask" and d["workers"] == 2 and d["chunks_computed"] == d["n_chunks"] == 3
+    p = pamtune.load_params("thesis-table1").replace({"scenario.duration_s": 0.3})
+    ref = run_sweep(p, SweepSettings(parse_grid("kp=0:1000:250,ki=0;400,kd=1"), chunk=4), str(tmp_path / "ref.zarr"),
+                    progress=False)
+    assert ref.chunks_computed == 3
+    np.testing.assert_array_equal(open_map(out).values, open_map(tmp_path / "ref.zarr").values)

@@ -27,8 +27,8 @@ def register(subparsers) -> None:
     p.add_argument("--chunk", type=int, help="grid points per chunk (default: about 2e8 instance-steps)")
     p.add_argument("--workers", type=int, help="in-process: numba threads; with --scheduler local: worker processes")
     p.add_argument("--metrics", help="secondary metrics to store, e.g. iae,t98,overshoot")
-    p.add_argument("--cap", type=float, help="early-stop an instance once its integral objective exceeds CAP: "
-                                              "faster, but values above CAP are lower bounds (status 2); off by default")
+    p.add_argument("--cap", type=float, help="early-stop an instance once its integral objective exceeds CAP: faster, "
+                                             "but values above CAP are lower bounds (status 2); off by default")
     p.add_argument("--seed", type=int, help="sensor-noise seed")
     p.add_argument("--robust", action="store_true", help="robust objective: reduce each point over the Monte Carlo "
                                                          "plant samples of the config's [robust] table (extra batch "

@@ -139,7 +139,8 @@ def evaluate_chunk(config: Mapping[str, Any], chunk_spec: Mapping[str, Any]) -> 
         threads = _worker_threads()
     seed = config.get("seed")
     if seed is not None:  # one noise stream per chunk, a pure function of (seed, chunk index)
-        seed = int(np.random.SeedSequence([int(seed)] + [int(i) for i in chunk_spec["index"]]).generate_state(1)[0] >> 1)
+        seed = int(np.random.SeedSequence([int(seed)] + [int(i) for i in chunk_spec["index"]])
+                   .generate_state(1)[0] >> 1)
     rob = config.get("robust")
     if rob is not None:
         from .robust import robust_batch
@@ -235,8 +236,8 @@ def settings_from_params(params: ParameterSet, *, grid: str | None = None, objec
     if robust if robust is not None else bool(tab.get("robust", False)):
         rt = params.extra.get("robust")
         if not rt:
-            raise ConfigError("--robust", True, "a [robust] table in the config (samples, reduce, [robust.uncertainty])",
-                              params.source)
+            raise ConfigError("--robust", True, "a [robust] table in the config (samples, reduce, "
+                                                "[robust.uncertainty])", params.source)
         from .robust import robust_spec
         rob = robust_spec(rt)
     grid_obj = parse_grid(g, force=bool(force or tab.get("force", False)))

@@ -13,7 +13,8 @@ from ..errors import ConfigError, DataError
 from ..params import ParameterSet
 from .store import optimum_of
 
-__all__ = ["SweepMap", "open_map", "coarse_map", "coarse_map_figure", "MapFigure", "read_points_csv", "parse_assignments", "load_study_points"]
+__all__ = ["SweepMap", "open_map", "coarse_map", "coarse_map_figure", "MapFigure", "read_points_csv",
+           "parse_assignments", "load_study_points"]
 
 
 @dataclass

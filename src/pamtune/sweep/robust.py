@@ -81,7 +81,8 @@ def sample_uncertainty(uncertainty: Mapping[str, Any], samples: int, seed: int |
         if isinstance(spec, (int, float)):
             spec = ("fixed", spec)
         if not isinstance(spec, (list, tuple)) or not spec or not isinstance(spec[0], str):
-            raise ConfigError(name, spec, "(distribution, parameters...) with distribution in " + ", ".join(DISTRIBUTIONS))
+            raise ConfigError(name, spec,
+                              "(distribution, parameters...) with distribution in " + ", ".join(DISTRIBUTIONS))
         dist, args = spec[0], [float(a) for a in spec[1:]]
         need = {"normal": 2, "uniform": 2, "lognormal": 2, "triangular": 3, "fixed": 1}
         if dist not in DISTRIBUTIONS:

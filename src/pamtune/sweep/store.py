@@ -220,7 +220,8 @@ class SweepStore:
         """Write one evaluated chunk (``data`` from :func:`evaluate_chunk`), then flag it done."""
         shape = tuple(s.stop - s.start for s in slices)
         if data.shape[1:] != shape or data.shape[0] != 2 + len(self.meta["metrics"]):
-            raise DataError(f"chunk {index}: result of shape {data.shape}, expected {(2 + len(self.meta['metrics']),) + shape}")
+            want = (2 + len(self.meta["metrics"]),) + shape
+            raise DataError(f"chunk {index}: result of shape {data.shape}, expected {want}")
         g = self.group
         g["cost"][slices] = data[0]
         g["status"][slices] = data[1].astype(np.int8)
