@@ -33,7 +33,7 @@ def run_noisy(args: argparse.Namespace) -> int:
     import sys
 
     from ..optim import available
-    from ..optim.benchmark import markdown_table, plot_regret, run_benchmark, summarise
+    from ..optim.benchmark import load_journal, markdown_table, plot_regret, run_benchmark, summarise
 
     algs = [a.strip() for a in args.algorithms.split(",") if a.strip()] if args.algorithms else \
         [a for a in available() if a != "optuna-gp" or _has_torch()]
@@ -48,10 +48,16 @@ def run_noisy(args: argparse.Namespace) -> int:
     if args.out:
         os.makedirs(args.out, exist_ok=True)
     progress = (not args.json) and not args.no_progress and sys.stderr.isatty()
-    res = run_benchmark(algs, budgets, args.seeds, problems=problems, slow_seeds=args.slow_seeds,
-                        workers=args.workers, progress=progress or args.progress, batch=args.batch,
-                        seed_start=args.seed_start,
-                        journal=os.path.join(args.out, "runs.jsonl") if args.out else None)
+    if args.summarise_only:
+        if not args.out:
+            raise ConfigError("--summarise-only", True, "together with --out DIR holding runs.jsonl")
+        res = load_journal(os.path.join(args.out, "runs.jsonl"), algs, budgets, problems,
+                           range(args.seed_start, args.seed_start + args.seeds))
+    else:
+        res = run_benchmark(algs, budgets, args.seeds, problems=problems, slow_seeds=args.slow_seeds,
+                            workers=args.workers, progress=progress or args.progress, batch=args.batch,
+                            seed_start=args.seed_start,
+                            journal=os.path.join(args.out, "runs.jsonl") if args.out else None)
     rows = summarise(res, reference=args.reference)
     table = markdown_table(rows, reference=args.reference)
     out: dict[str, Any] = {"config": res["config"], "true_minima": res["true_minima"],
@@ -100,6 +106,9 @@ def _register_noisy(sub: Any) -> None:
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     p.add_argument("--reference", default="swoa", help="algorithm for the paired Δ column")
     p.add_argument("--out", default=None, help="directory for results.json, table.md, PNG plots")
+    p.add_argument("--summarise-only", action="store_true",
+                   help="run nothing: summarise the runs already in OUT/runs.jsonl (those matching "
+                   "--algorithms/--budgets/--problems/--seed-start/--seeds)")
     p.add_argument("--progress", action="store_true", help="force the progress bar")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_json_flag(p)

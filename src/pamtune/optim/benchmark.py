@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["Problem", "PROBLEMS", "j1", "j2", "true_minimum", "run_one", "run_benchmark",
+__all__ = ["Problem", "PROBLEMS", "j1", "j2", "true_minimum", "run_one", "run_benchmark", "load_journal",
            "summarise", "markdown_table", "plot_regret", "SLOW_ALGORITHMS", "checkpoints_for"]
 
 #: Algorithms whose cost per evaluation is seconds (Bayesian optimisation): fewer seeds by default.
@@ -318,6 +318,39 @@ def run_benchmark(algorithms: Sequence[str], budgets: Sequence[int], seeds: int,
                                  "thesis_f": THESIS_MINIMA[pr]} for pr in problems},
             "config": {"algorithms": list(algorithms), "budgets": list(budgets), "seeds": seeds,
                        "slow_seeds": slow_seeds, "seed_start": seed_start, "problems": list(problems), "batch": batch,
+                       "box": [-5.0, 5.0]}}
+
+
+def load_journal(path: str, algorithms: Sequence[str], budgets: Sequence[int],
+                 problems: Sequence[str], seeds: Iterable[int]) -> dict[str, Any]:
+    """The result dict of :func:`run_benchmark` from a journal, without running anything.
+
+    Keeps the runs of the given algorithms, budgets, problems and seeds (each algorithm may have
+    a different number of seeds: the summary reports it per row).
+    """
+    import json
+
+    seeds = set(int(s) for s in seeds)
+    runs = []
+    try:
+        with open(path) as fh:
+            for line in fh:
+                try:
+                    r = json.loads(line)
+                except ValueError:
+                    continue
+                if (r["algorithm"] in algorithms and r["budget"] in budgets and r["problem"] in problems
+                        and r["seed"] in seeds):
+                    runs.append(r)
+    except OSError as exc:
+        raise ConfigError("--out", path, f"a directory with runs.jsonl ({exc.strerror})") from None
+    uniq = {(r["algorithm"], r["problem"], r["budget"], r["seed"]): r for r in runs}
+    runs = sorted(uniq.values(), key=lambda r: (r["problem"], r["budget"], r["algorithm"], r["seed"]))
+    return {"runs": runs,
+            "true_minima": {pr: {"x": true_minimum(pr)[0], "f": true_minimum(pr)[1],
+                                 "thesis_f": THESIS_MINIMA[pr]} for pr in problems},
+            "config": {"algorithms": list(algorithms), "budgets": list(budgets),
+                       "seeds": sorted(seeds), "problems": list(problems), "journal": path,
                        "box": [-5.0, 5.0]}}
 
 

@@ -210,7 +210,12 @@ class SimEvaluator:
     ----------
     calls : int
         Number of :func:`pamtune.simulate_batch` calls made so far (one per :meth:`evaluate`).
+    preferred_batch : int
+        Points per ask a :class:`~pamtune.study.Study` uses by default (64: one simulator block;
+        a batch of one instance costs about as much wall time as a batch of 64).
     """
+
+    preferred_batch: int = 64
 
     def __init__(self, params: Any, objective: Any = "iae", names: Sequence[str] = ("kp", "ki", "kd"),
                  noise: NoiseSpec | float | Mapping[str, Any] | None = None, seed: int | None = None,
