@@ -34,8 +34,10 @@ CASES = [
     # noise into about +-0.3 of valve duty, so every recording is one realisation of a noisy loop;
     # the fit re-simulates 8 noise realisations per candidate (common random numbers) and fits
     # their mean reading
-    ("C, b, c: up+down, noise in the loop (8 realisations)", VALVE, UP_DOWN, {"noise_in_loop": True},
+    ("C, b, c: up+down, 20 um noise in the loop (8 realisations)", VALVE, UP_DOWN, {"noise_in_loop": True},
      {"loop_noise_samples": 8}),
+    ("C, b, c: up+down, 5 um noise in the loop (8 realisations)", VALVE, UP_DOWN,
+     {"noise_in_loop": True, "noise_std": 5e-6}, {"loop_noise_samples": 8}),
     ("spring k, damping c: up-steps, position only", {"load.spring_n_per_m": 450.0, "muscle.damping_n_s_per_m": 150.0},
      dict(setpoints=[0.02, 0.03]), {"pressure_noise_std": None}, {}),
 ]

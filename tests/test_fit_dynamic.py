@@ -25,8 +25,8 @@ def prior():
 
 # Experiment design: three up-steps from the vented muscle and three down-steps from rest at a
 # contraction. The critical pressure ratio b only acts in subsonic flow; the down-steps exhaust
-# towards atmosphere (pressure ratio -> 1), without them b is several times less well identified
-# (measured in benchmarks/bench_fit_dynamic.py: up-steps alone 3.6-8.8 % error on b, seeds 1-3).
+# towards atmosphere (pressure ratio -> 1). With PWM toggles rounded to the step (kernel before
+# da1537e) up-steps alone left b up to 8.8 % off; see docs/identification.md for both kernels.
 SETPOINTS = [0.01, 0.02, 0.03, 0.01, 0.005, 0.0]
 INITIAL = [None, None, None, 0.03, 0.025, 0.02]
 
