@@ -69,12 +69,29 @@ def test_track_max_frames_and_errors(tmp_path):
     assert p.returncode == 0 and json.loads(p.stdout)["frames"] == 3
     p = _run("--source", "99")
     assert p.returncode == 2 and "camera 99 could not be opened" in p.stderr and "Traceback" not in p.stderr
-    p = _run("--source", str(tmp_path / "nope.mp4"))
-    assert p.returncode == 2 and "no such file or folder" in p.stderr
-    p = _run("--source", str(d), "--hsv", "40,70")
-    assert p.returncode == 2 and "--hsv" in p.stderr
-    p = _run("--source", str(d), "--stream", "tcp://x:1", "--json")
-    assert p.returncode == 2 and json.loads(p.stdout)["type"] == "ConfigError"
+
+
+
+def _main(capsys, *args):
+    """``pamtune track`` in this process (the same entry point as the console script)."""
+    from pamtune.cli import main
+
+    try:
+        rc = main(["track", *args])
+    except SystemExit as exc:  # argparse errors
+        rc = exc.code
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_track_bad_arguments_are_one_line_errors(tmp_path, capsys):
+    d = _frames(tmp_path, extra_blank=False)
+    rc, out, err = _main(capsys, "--source", str(tmp_path / "nope.mp4"))
+    assert rc == 2 and "no such file or folder" in err and err.count("\n") == 1
+    rc, out, err = _main(capsys, "--source", str(d), "--hsv", "40,70")
+    assert rc == 2 and "--hsv" in err
+    rc, out, err = _main(capsys, "--source", str(d), "--stream", "tcp://x:1", "--json")
+    assert rc == 2 and json.loads(out)["type"] == "ConfigError"
 
 
 def test_track_show_without_display(tmp_path):
