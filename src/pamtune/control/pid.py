@@ -32,8 +32,9 @@ CORRECTIONS = {"none": CORRECTION_NONE, "exp": CORRECTION_EXP}
 def correction(u, mode):
     """Output correction of eq. 6.14 in pamtune's reading: ``exp(u) - 1`` if ``mode`` is
     :data:`CORRECTION_EXP`, else ``u``. The argument is capped at 50 to avoid overflow."""
-    use = (mode == CORRECTION_EXP) * 1.0  # branch-free: keeps numba's inliner quiet
-    return u + use * (math.exp(min(u, 50.0)) - 1.0 - u)
+    if mode == CORRECTION_EXP:
+        return math.exp(min(u, 50.0)) - 1.0
+    return u
 
 
 @physics

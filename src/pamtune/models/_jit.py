@@ -22,3 +22,12 @@ def physics(fn: F) -> F:
     if register_jitable is not None:
         register_jitable(fn)
     return fn
+
+
+def physics_inline(fn: F) -> F:
+    """Like :func:`physics`, but numba inlines ``fn`` into its caller at the IR level. For the
+    simulator's per-lane step functions: LLVM will not inline functions that large by itself, and
+    a lane loop that calls a function cannot vectorise."""
+    if register_jitable is not None:
+        register_jitable(inline="always")(fn)
+    return fn

@@ -78,11 +78,10 @@ def _compile_numba() -> Callable:
 
         @numba.njit(parallel=True, cache=_CACHE, fastmath=_FASTMATH, error_model="numpy")
         def batch(P, opts, dt, seeds, out, rec, width, method, law, corr):  # pragma: no cover - compiled
-            # specialise on the batch-wide switches: their branches fold away and the lane loops
-            # stay free of calls that would stop vectorisation
-            numba.literally(method)
-            numba.literally(law)
-            numba.literally(corr)
+            # one compiled kernel per block width (a literal: the lane loops get a constant trip
+            # count); the method/law/correction switches are run-time values, so that two compiles
+            # cover every configuration (specialising on them as well gained nothing measurable
+            # once the lane functions are inlined, and multiplied the compile time)
             numba.literally(width)
             n = P.shape[0]
             nb = (n + width - 1) // width
@@ -100,8 +99,8 @@ def _compile_numba() -> Callable:
     return _numba_batch
 
 
-#: Compiled entry points by switch values: calling them directly skips numba's dispatcher, which
-#: with ``literally`` re-runs its type inference on every call (about 50 ms).
+#: Compiled entry points: calling them directly skips numba's dispatcher, which with ``literally``
+#: re-runs its type inference on every call (about 50 ms).
 _ENTRY: dict[tuple[int, int, int, int], Callable] = {}
 
 
@@ -113,9 +112,7 @@ def _entry(width: int, method: int, law: int, corr: int, args: tuple) -> Callabl
         fn = _compile_numba()
         fn(*args, width, method, law, corr)  # compiles (or loads from the cache) and runs once
         for sig, cres in fn.overloads.items():
-            tail = sig[-4:]
-            if all(isinstance(t, numba.types.IntegerLiteral) for t in tail) and \
-                    tuple(t.literal_value for t in tail) == key:
+            if isinstance(sig[-4], numba.types.IntegerLiteral) and sig[-4].literal_value == width:
                 _ENTRY[key] = cres.entry_point
                 break
         else:  # pragma: no cover - numba internals changed: keep using the dispatcher

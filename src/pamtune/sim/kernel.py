@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from ..control.pid import pid_update
-from ..models._jit import physics
+from ..models._jit import physics, physics_inline
 from ..models.gas import pressure
 from ..models.geometry import volume
 from ..models.loads import acceleration, muscle_length
@@ -122,7 +122,7 @@ def splitmix(state):
     return state, u
 
 
-@physics
+@physics_inline
 def derivatives(q, qd, m, a_fill, a_exh, W, i, law):
     """Right-hand side of lane ``i``: (q'', m', tension [N], gauge pressure [Pa])."""
     L = W[I_THREAD, i]
@@ -185,7 +185,7 @@ def lane_noise(R, W, i):
     return W[I_NOISE, i] * math.sqrt(-2.0 * math.log(u1)) * math.cos(6.283185307179586 * u2)
 
 
-@physics
+@physics_inline
 def lane_controller(W, buf, i, t, Ts, pos, noise, first, anti_windup, d_on_meas, corr):
     """Sensor sample and PID update of lane ``i`` at time ``t``.
 
@@ -215,7 +215,7 @@ def lane_controller(W, buf, i, t, Ts, pos, noise, first, anti_windup, d_on_meas,
     W[S_DE, i] = -u if u < 0.0 else 0.0
 
 
-@physics
+@physics_inline
 def lane_plant(W, i, t, dt, method, law, stop_cross, cap_metric):
     """Advance lane ``i`` from ``t`` to ``t + dt``: PWM, valves, plant, health, objectives.
 
