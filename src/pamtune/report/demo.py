@@ -178,29 +178,27 @@ def step_tuning(p: ParameterSet, rep: DemoReport, budget: int = 150,
 
 
 def step_map(p: ParameterSet, rep: DemoReport, n_axis: int = 41) -> None:
-    """A coarse kp-ki map of the IAE at the best tuned kd, with the tuned gains marked."""
-    from ..sweep.maps import coarse_map
+    """A coarse kp-ki map of the IAE at the first tuned kd, with the tuned gains marked."""
+    from ..sweep.maps import coarse_map_figure
 
     tuned = getattr(rep, "_tuned", {})
     kd = float(next(iter(tuned.values())).recommended["kd"]) if tuned else 16.0
-    t0 = time.perf_counter()
-    m = coarse_map(p, kp=np.linspace(0, BOUNDS["kp"][1], n_axis), ki=np.linspace(0, BOUNDS["ki"][1], n_axis),
-                   kd=kd, objective="iae")
-    rep.timings_s["map"] = time.perf_counter() - t0
-    rec = [{"kp": r.recommended["kp"], "ki": r.recommended["ki"]} for r in tuned.values()]
-    path = rep.out_dir / "map_iae.png"
-    m.plot(str(path), recommended=rec or None, log=True,
-           title=f"IAE over kp, ki at kd = {kd:.3g} ({n_axis}x{n_axis}); triangles: tuned gains")
-    opt = m.optimum() if callable(m.optimum) else m.optimum
-    opt = {k: (float(v) if isinstance(v, (int, float, np.floating)) else v) for k, v in opt.items() if k != "index"}
-    rep.files["map"] = path.name
-    rep.facts["map"] = {"n": n_axis * n_axis, "kd": kd, "optimum": opt, "wall_s": rep.timings_s["map"]}
+    mark = {name: (r.recommended["kp"], r.recommended["ki"]) for name, r in tuned.items()}
+    fig = coarse_map_figure(p, objective="iae", kp=(0.0, BOUNDS["kp"][1], n_axis), ki=(0.0, BOUNDS["ki"][1], n_axis),
+                            kd=kd, out_dir=rep.out_dir, mark=mark or None,
+                            title=f"IAE over kp, ki at kd = {kd:.3g} ({n_axis} x {n_axis}), tuned gains marked")
+    opt = {k: (float(v) if isinstance(v, (int, float, np.floating)) else v) for k, v in fig.optimum.items()
+           if k != "index"}
+    rep.timings_s["map"] = fig.wall_s
+    rep.files["map"] = Path(fig.path).name
+    rep.facts["map"] = {"n": fig.simulations, "kd": kd, "optimum": opt, "wall_s": fig.wall_s}
     rep.sections.append(
         "## 4. Brute-force map\n\n"
-        f"{n_axis} x {n_axis} grid of kp and ki at kd = {kd:.4g} ({n_axis * n_axis} simulations, "
-        f"{rep.timings_s['map']:.1f} s). Grid optimum: " + ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"
-                                                                    for k, v in opt.items())
-        + f".\n\n![map]({path.name})\n")
+        f"{n_axis} x {n_axis} grid of kp and ki at kd = {kd:.4g} ({fig.simulations} simulations, "
+        f"{fig.wall_s:.1f} s). Grid optimum: " + ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"
+                                                           for k, v in opt.items())
+        + ". The tuned gains are marked; they were tuned in 3-D, so at their own kd the map's optimum need "
+          "not coincide with them.\n\n" + f"![map]({rep.files['map']})\n")
 
 
 STEPS: dict[str, Callable[..., None]] = {"thesis": step_thesis_gains, "spread": step_spread,
