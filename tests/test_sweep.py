@@ -213,7 +213,18 @@ def _cli(*args, cwd=None):
                           timeout=240)
 
 
-def test_cli_sweep_and_plot(tmp_path):
+def _main(capsys, *args):
+    """The CLI entry point in this process (cheaper than a subprocess): (exit code, stdout)."""
+    from pamtune.cli import main
+    capsys.readouterr()
+    try:
+        rc = main(list(args))
+    except SystemExit as e:   # argparse's --help
+        rc = e.code
+    return rc, capsys.readouterr().out
+
+
+def test_cli_sweep_and_plot(tmp_path, capsys):
     out = str(tmp_path / "m.zarr")
     r = _cli("sweep", "thesis-table1", "--grid", "kp=0:1000:500,ki=0:500:250,kd=1;10", "--duration", "0.3",
              "--out", out, "--chunk", "4", "--metrics", "t98", "--json")
@@ -223,16 +234,19 @@ def test_cli_sweep_and_plot(tmp_path):
     pts = tmp_path / "pts.csv"
     pts.write_text("kp,ki,kd,iae\n100,50,1,0.1\n700,300,10,0.2\n")
     png = tmp_path / "m.png"
-    r = _cli("plot", out, "--log", "--points", str(pts), "--recommended", "kp=500,ki=250", "--out", str(png), "--json")
-    assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["axes"] == ["kp", "ki", "kd"] and png.stat().st_size > 5000
-    r = _cli("plot", out, "--slice", "kd=10", "--out", str(tmp_path / "s.png"), "--json")
-    assert r.returncode == 0 and json.loads(r.stdout)["constants"]["kd"] == 10
-    r = _cli("sweep", "thesis-table1", "--grid", "kp=0:10:0", "--out", str(tmp_path / "bad.zarr"), "--json")
-    assert r.returncode == 2 and "step > 0" in json.loads(r.stdout)["error"]
+    rc, text = _main(capsys, "plot", out, "--log", "--points", str(pts), "--recommended", "kp=500,ki=250",
+                     "--out", str(png), "--json")
+    assert rc == 0 and json.loads(text)["axes"] == ["kp", "ki", "kd"] and png.stat().st_size > 5000
+    rc, text = _main(capsys, "plot", out, "--slice", "kd=10", "--out", str(tmp_path / "s.png"), "--json")
+    assert rc == 0 and json.loads(text)["constants"]["kd"] == 10
+    rc, text = _main(capsys, "sweep", "thesis-table1", "--grid", "kp=0:10:0", "--out", str(tmp_path / "bad.zarr"),
+                     "--json")
+    assert rc == 2 and "step > 0" in json.loads(text)["error"]
+    rc, text = _main(capsys, "plot", out, "--slice", "kd=7", "--json")
+    assert rc == 2 and "--slice kd" in json.loads(text)["error"]
     for cmd in ("sweep", "plot", "schedule"):
-        r = _cli(cmd, "--help")
-        assert r.returncode == 0 and "--json" in r.stdout
+        rc, text = _main(capsys, cmd, "--help")
+        assert rc == 0 and "--json" in text
 
 
 def test_coarse_map_figure_marks_and_optimum(p, tmp_path):

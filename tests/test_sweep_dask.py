@@ -76,9 +76,9 @@ def _done(path):
 
 def test_sigkill_mid_sweep_then_resume(tmp_path):
     out = str(tmp_path / "k.zarr")
-    # 60 chunks of 128 simulations x 10 000 steps: several seconds in one thread
+    # 60 chunks of 128 simulations x 5 000 steps: a few seconds in one thread
     args = [sys.executable, "-m", "pamtune", "sweep", "thesis-table1", "--grid", "kp=0:5900:100,ki=0:635:5,kd=1",
-            "--duration", "1.0", "--chunk", "128", "--workers", "1", "--out", out, "--json"]
+            "--duration", "0.5", "--chunk", "128", "--workers", "1", "--out", out, "--json"]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
     try:
@@ -119,7 +119,7 @@ def test_sigkill_mid_sweep_then_resume(tmp_path):
     assert (root["chunks/run"][...][~done_at_kill] == 1).all()
     # and the result equals an uninterrupted run
     ref = str(tmp_path / "ref.zarr")
-    p1 = pamtune.load_params("thesis-table1").replace({"scenario.duration_s": 1.0})
+    p1 = pamtune.load_params("thesis-table1").replace({"scenario.duration_s": 0.5})
     run_sweep(p1, SweepSettings(parse_grid("kp=0:5900:100,ki=0:635:5,kd=1"), chunk=128), ref, progress=False)
     np.testing.assert_array_equal(open_map(out).values, open_map(ref).values)
     np.testing.assert_array_equal(open_map(out).status, open_map(ref).status)
