@@ -316,6 +316,7 @@ class VirtualDriver(Driver):
         self._stalled_from: float | None = None
         self._t_offset = 0.0
         self._cap_last_good = -math.inf
+        self._cap_last_val = math.nan
         super().__init__(_VirtualValves(self), _VirtualPosition(self), "virtual")
 
     def start(self, now: float) -> None:
@@ -379,8 +380,8 @@ class VirtualDriver(Driver):
                 return Reading(math.nan, math.inf, False, p, y_true)
             v, _tc, arrival = r
             return Reading(v if healthy else math.nan, now - arrival, healthy, p, y_true)
-        if stalled:
-            return Reading(math.nan, now - self._cap_last_good, False, p, y_true)
+        if stalled:  # no new sample: the last one, getting older (what a dead ADC/stream looks like)
+            return Reading(self._cap_last_val, now - self._cap_last_good, math.isfinite(self._cap_last_val), p, y_true)
         if m.capacitive is not None:
             # the capacitive model works in metres; the arm's output is in degrees: same maths
             v = m.capacitive.step(y_true, max(now - self._cap_t, 0.0) if math.isfinite(self._cap_t) else 0.0)
@@ -390,6 +391,7 @@ class VirtualDriver(Driver):
             v = y_true
         self._cap_t = now
         self._cap_last_good = now
+        self._cap_last_val = v if healthy else math.nan
         return Reading(v if healthy else math.nan, 0.0, healthy, p, y_true)
 
     def reset_plant(self, start_offset: float = 0.0) -> None:

@@ -616,7 +616,7 @@ class BenchServer:
                                          state_before, tid or (self.current.trial_id if self.current else ""),
                                          f"{sp:.6g}", f"{r.value:.6g}", f"{r.age_s:.6g}", f"{u:.6g}", f"{df:.6g}",
                                          f"{de:.6g}", f"{r.pressure_pa:.6g}", safety])
-                if time.monotonic() - last_flush > 0.5:
+                if safety or time.monotonic() - last_flush > 0.5:  # a safety event is on disk at once
                     self._tick_fh.flush()
                     last_flush = time.monotonic()
             k += 1

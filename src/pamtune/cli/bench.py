@@ -6,6 +6,9 @@ control loop and the request server until interrupted (SIGINT/SIGTERM vent the v
 the journal). The first line on stdout (with ``--json``: a JSON object) gives the address, so
 ``--port 0`` (a free port) is usable from scripts.
 
+With the virtual driver, ``kill -USR1 PID`` stops the simulated sensor stream (a second one
+resumes it): a drill of the stall watchdog.
+
 ``pamtune bench status tcp://HOST:PORT [--secret-file F] [--json]`` prints the server status;
 ``pamtune bench reset tcp://HOST:PORT`` clears a latched fault.
 """
@@ -72,6 +75,11 @@ def run_serve(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    if args.driver == "virtual" and hasattr(signal, "SIGUSR1"):
+        # fault drill / tests: SIGUSR1 stops the virtual sensor stream, a second SIGUSR1 resumes it
+        def _toggle_stall(*_: object) -> None:
+            driver.stall_sensor(None if driver._stalled_from is not None else srv.clock.now())
+        signal.signal(signal.SIGUSR1, _toggle_stall)
     srv.start()
     host, port = srv.address
     info = {"listening": f"tcp://{host}:{port}", "host": host, "port": port, "driver": driver.name,
