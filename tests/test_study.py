@@ -280,3 +280,7 @@ def test_report_files(params, tmp_path):
     conv = res.convergence()
     assert conv["best_so_far"].shape == (16,) and np.all(np.diff(conv["best_so_far"]) <= 0)
     assert list(conv["rec_evals"]) == [8, 16]
+
+
+def test_top_level_tune_is_the_study_api():
+    assert pamtune.tune is tune

@@ -19,6 +19,7 @@ __version__ = "0.1.0"
 
 from .params import ParameterSet, available_sets, load_params  # noqa: E402
 from .sim import BatchResult, SimulationResult, simulate, simulate_batch, static_equilibrium  # noqa: E402
+from .study import tune  # noqa: E402  (optuna is imported only when a study runs)
 
 __all__ = ["ParameterSet", "available_sets", "load_params", "simulate", "simulate_batch", "BatchResult",
-           "SimulationResult", "static_equilibrium", "__version__"]
+           "SimulationResult", "static_equilibrium", "tune", "__version__"]
