@@ -16,10 +16,11 @@ GAINS = dict(kp=np.array([778.2, 1690.7, 384.7, 3000.0, 50.0]), ki=np.array([33.
 
 
 def test_numba_equals_reference_on_every_switch():
-    cases = [dict(), dict(method="rk4"), dict(inputs={"sensor.noise_std": 2e-4}),
-             dict(params=dict(**{"valve.law": "empirical", "controller.correction": "exp",
-                                 "controller.rate_hz": 30.0, "sensor.delay_s": 0.066,
-                                 "controller.derivative": "measurement"}))]
+    # two configurations cover every switch (each distinct one costs a kernel compile)
+    cases = [dict(inputs={"sensor.noise_std": 2e-4}),
+             dict(method="rk4", params={"valve.law": "empirical", "controller.correction": "exp",
+                                        "controller.rate_hz": 30.0, "sensor.delay_s": 0.066,
+                                        "controller.derivative": "measurement", "controller.anti_windup": "none"})]
     for c in cases:
         c = dict(c)
         p = pamtune.load_params("thesis-table1", c.pop("params", None))

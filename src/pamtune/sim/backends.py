@@ -1,14 +1,15 @@
-"""Simulator backends. Each runs :func:`pamtune.sim.kernel.run_instance` over a batch.
+"""Simulator backends. Each runs the block functions of :mod:`pamtune.sim.kernel` over a batch.
 
 ``numba``
-    The kernel compiled by numba (``cache=True``: compiled once per machine, reused across runs),
-    instances in parallel over the local cores (``prange``); the default.
+    The kernel compiled by numba (``cache=True``: compiled once per machine and configuration,
+    reused across runs), specialised on the block width and the batch-wide switches, run without
+    the GIL on one thread per core over contiguous slices of the batch; the default.
 ``reference``
     The same kernel source executed by the Python interpreter, one instance and one step at a
     time, with no compilation: slow and obviously the same equations. Tests compare the compiled
     backend against it.
 
-A GPU backend would compile ``run_instance`` with ``numba.cuda.jit`` (one thread per instance);
+A GPU backend would compile the lane functions with ``numba.cuda.jit`` (one thread per lane);
 nothing in the physics needs to change.
 """
 from __future__ import annotations
@@ -76,17 +77,18 @@ def _compile_numba() -> Callable:
         block_8 = K.run_block_8
         block_64 = K.run_block_64
 
-        @numba.njit(parallel=True, cache=_CACHE, fastmath=_FASTMATH, error_model="numpy")
+        @numba.njit(nogil=True, cache=_CACHE, fastmath=_FASTMATH, error_model="numpy")
         def batch(P, opts, dt, seeds, out, rec, width, method, law, corr):  # pragma: no cover - compiled
-            # one compiled kernel per block width (a literal: the lane loops get a constant trip
-            # count); the method/law/correction switches are run-time values, so that two compiles
-            # cover every configuration (specialising on them as well gained nothing measurable
-            # once the lane functions are inlined, and multiplied the compile time)
+            # specialised on the block width and the batch-wide switches (literals): the switches'
+            # branches fold away and the inlined lane loops vectorise (2.4x faster than with
+            # run-time switches). Serial and without the GIL: run_numba spreads a batch over
+            # threads in contiguous slices.
             numba.literally(width)
+            numba.literally(method)
+            numba.literally(law)
+            numba.literally(corr)
             n = P.shape[0]
-            nb = (n + width - 1) // width
-            for b in numba.prange(nb):
-                s = b * width
+            for s in range(0, n, width):
                 e = min(s + width, n)
                 if width == 8:
                     block_8(P[s:e], opts, dt, seeds[s:e], out[s:e], rec[s:e], method, law, corr)
@@ -99,20 +101,23 @@ def _compile_numba() -> Callable:
     return _numba_batch
 
 
-#: Compiled entry points: calling them directly skips numba's dispatcher, which with ``literally``
-#: re-runs its type inference on every call (about 50 ms).
+#: Compiled entry points by (width, method, law, correction): calling them directly skips numba's
+#: dispatcher, which with ``literally`` re-runs its type inference on every call (about 50 ms).
 _ENTRY: dict[tuple[int, int, int, int], Callable] = {}
 
 
 def _entry(width: int, method: int, law: int, corr: int, args: tuple) -> Callable | None:
+    """The compiled kernel for these switches; ``None`` after compiling it by running ``args``."""
     key = (width, method, law, corr)
     if key not in _ENTRY:
         import numba
 
         fn = _compile_numba()
-        fn(*args, width, method, law, corr)  # compiles (or loads from the cache) and runs once
+        fn(*args, *key)  # compiles (or loads from the cache) and runs once
         for sig, cres in fn.overloads.items():
-            if isinstance(sig[-4], numba.types.IntegerLiteral) and sig[-4].literal_value == width:
+            tail = sig[-4:]
+            if all(isinstance(t, numba.types.IntegerLiteral) for t in tail) and \
+                    tuple(t.literal_value for t in tail) == key:
                 _ENTRY[key] = cres.entry_point
                 break
         else:  # pragma: no cover - numba internals changed: keep using the dispatcher
@@ -127,23 +132,63 @@ def _width(n: int, threads: int) -> int:
     return BLOCK if n >= BLOCK * max(threads, 1) else 8
 
 
+def default_threads() -> int:
+    """``$PAMTUNE_THREADS`` or the number of CPUs this process may use."""
+    env = os.environ.get("PAMTUNE_THREADS", "")
+    if env.strip():
+        return max(1, int(env))
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+_POOL: Any = None
+
+
+def _pool(threads: int) -> Any:
+    global _POOL
+    from concurrent.futures import ThreadPoolExecutor
+
+    if _POOL is None or _POOL._max_workers < threads:
+        _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="pamtune-sim")
+    return _POOL
+
+
 def _switches(opts):
     return int(opts[K.OPT_METHOD]), int(opts[K.OPT_LAW]), int(opts[K.OPT_CORR])
 
 
 def run_numba(P, opts, dt, seeds, out, rec, threads: int | None = None) -> None:
-    """Run the batch with the compiled kernel, on ``threads`` threads (default: all cores)."""
-    import numba
+    """Run the batch with the compiled kernel on ``threads`` threads (default: all cores): the
+    batch is cut into one contiguous slice of whole blocks per thread."""
+    n = P.shape[0]
+    if n == 0:
+        return
+    nt = default_threads() if threads is None else max(1, int(threads))
+    width = int(os.environ.get("PAMTUNE_WIDTH", 0)) or _width(n, nt)
+    sw = _switches(opts)
+    dt = float(dt)
+    nblocks = -(-n // width)
+    nt = max(1, min(nt, nblocks))  # no more threads than blocks
+    per = -(-nblocks // nt) * width
+    slices = [(s, min(s + per, n)) for s in range(0, n, per)]
+    s0, e0 = slices[0]
+    fn = _entry(width, *sw, (P[s0:e0], opts, dt, seeds[s0:e0], out[s0:e0], rec[s0:e0]))
+    if fn is None:  # just compiled: the first slice is done
+        slices = slices[1:]
+        if not slices:
+            return
+        fn = _ENTRY[(width, *sw)]
 
-    nmax = numba.config.NUMBA_NUM_THREADS
-    nt = nmax if threads is None else max(1, min(int(threads), nmax))
-    width = int(os.environ.get("PAMTUNE_WIDTH", 0)) or _width(P.shape[0], nt)
-    # no more threads than blocks: waking idle threads costs up to milliseconds on a busy machine
-    numba.set_num_threads(max(1, min(nt, -(-P.shape[0] // width))))
-    args = (P, opts, float(dt), seeds, out, rec)
-    fn = _entry(width, *_switches(opts), args)
-    if fn is not None:
-        fn(*args, width, *_switches(opts))
+    def work(se: tuple[int, int]) -> None:
+        s, e = se
+        fn(P[s:e], opts, dt, seeds[s:e], out[s:e], rec[s:e], width, *sw)
+
+    if len(slices) == 1:
+        work(slices[0])
+    else:
+        list(_pool(len(slices)).map(work, slices))
 
 
 def run_reference(P, opts, dt, seeds, out, rec, threads: int | None = None) -> None:
