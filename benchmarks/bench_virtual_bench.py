@@ -71,7 +71,8 @@ def _params(workdir: Path):
     return load_params(str(path))
 
 
-def one_run(optimizer: str, seed: int, budget: int, k_rescore: int, workdir: Path) -> dict:
+def one_run(optimizer: str, seed: int, budget: int, k_rescore: int, workdir: Path,
+            progress: Path | None = None) -> dict:
     """Tune once; return the run's record (learning time, score, counts)."""
     from pamtune import optim
     from pamtune.bench.client import OfflineBenchEvaluator
@@ -107,6 +108,11 @@ def one_run(optimizer: str, seed: int, budget: int, k_rescore: int, workdir: Pat
         if i + 1 < budget:
             X = opt.ask(1)
         compute.append(time.perf_counter() - t0)
+        if progress is not None and (i + 1) % 25 == 0:
+            progress.write_text(json.dumps({"optimizer": optimizer, "seed": seed, "done": i + 1, "budget": budget,
+                                            "experiment_s": float(sum(ev.experiment_s)), "reset_s": float(sum(ev.reset_s)),
+                                            "compute_s": float(sum(compute)), "best_observed_iae": float(min(costs)),
+                                            "compute_last25_s": float(np.mean(compute[-25:]))}))
     loop_wall = time.perf_counter() - wall0
     t0 = time.perf_counter()
     rec = {n: float(v) for n, v in zip(names, opt.recommend())}
@@ -217,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
         for o in a.optimizers.split(","):
             for s in _seeds(a.seeds):
                 t0 = time.perf_counter()
-                r = one_run(o, s, a.budget, a.k, Path(tmp))
+                r = one_run(o, s, a.budget, a.k, Path(tmp), progress=out / f"progress-{o}-{s}.json")
                 r["wall_s"] = time.perf_counter() - t0
                 (out / f"run-{o}-{s}.json").write_text(json.dumps(r, indent=1))
                 print(f"{o} seed {s}: bench time {r['bench_time_s'] / 3600:.3f} h, score IAE {r['score_iae_mean']:.5f}, "

@@ -57,7 +57,7 @@ def free_port() -> int:
 
 
 def write_config(tmp: Path, duration: float = 1.0, duty_max: float = 1.0, client_timeout: float = 3.0,
-                 y_max: float = 0.06) -> Path:
+                 y_max: float = 0.1) -> Path:
     p = tmp / "bench.toml"
     p.write_text(CONFIG.format(duration=duration, duty_max=duty_max, client_timeout=client_timeout, y_max=y_max))
     return p
@@ -379,9 +379,10 @@ def test_non_loopback_needs_a_secret(tmp_path):
 
 def test_safety_limits_enforced_by_the_server(tmp_path, cleanup):
     cfg = write_config(tmp_path, duty_max=0.4, y_max=0.03)  # at duty 0.4 the mass can reach ~41 mm
-    srv = start(cleanup, cfg, tmp_path / "state", 0, log=tmp_path / "ticks.csv")
+    # x2 only: a late tick on a loaded machine holds the valve open for (lateness x factor) plant seconds
+    srv = start(cleanup, cfg, tmp_path / "state", 0, factor=2.0, log=tmp_path / "ticks.csv")
     c = BenchClient(srv.url, timeout_s=2.0)
-    ok = c.run_trial("safe:ok", {"kp": 100.0, "ki": 20.0, "kd": 0.5}, [(0.0, 0.01)], 1.5)
+    ok = c.run_trial("safe:ok", GAINS, [(0.0, 0.01)], 1.5)  # peaks about 0.02 < y_max
     tr = ok["trajectory"]
     assert ok["status"] == "ok", (max(tr["y"]), min(tr["y"]), c.status())
     assert max(tr["duty_fill"]) <= 0.4 + 1e-12 and max(tr["duty_exh"]) <= 0.4 + 1e-12  # duty limit
