@@ -678,6 +678,9 @@ class OfflineBench:
         from .drivers import VirtualDriver
         self.driver = VirtualDriver(params, seed=seed)
         self.server = BenchServer(params, self.driver, host=None, state_dir=None, rate_hz=rate_hz)
+        # the client is in this process and never stalls; its wall-clock watchdog would only see
+        # this process being descheduled
+        self.server.limits.client_timeout_s = math.inf
         self.Ts = self.server.Ts
         self.k = 0
         self.driver.start(0.0)
