@@ -74,6 +74,23 @@ def test_spring_recovered_with_position_only(prior):
     assert abs(f.estimates["muscle.damping_n_s_per_m"] / 150 - 1) < 0.05
 
 
+def test_noise_inside_the_loop_needs_realisations_and_spread_weights(prior):
+    # the controller saw 5 um of sensor noise (kd at 1 kHz amplifies it): an ideal-sensor
+    # re-simulation cannot explain the record (reduced chi2 >> 1); K realisations in the loop with
+    # residuals weighted by their spread do, and recover the damping
+    txt = simulate_recording(prior.replace({"muscle.damping_n_s_per_m": 150.0}), setpoints=[0.02, 0.01],
+                             initial_ys=[None, 0.03], step_time_s=0.02, duration_s=0.15, noise_std=5e-6,
+                             noise_in_loop=True, seed=2)
+    rec = parse_recording(txt)
+    kw = dict(seed=0, window_s=0.1, n_starts=1, max_iter=8)
+    ideal = fit_dynamic(rec, prior, ["muscle.damping_n_s_per_m"], **kw)
+    loop = fit_dynamic(rec, prior, ["muscle.damping_n_s_per_m"], loop_noise_samples=4, **kw)
+    assert ideal.reduced_chi2 > 5.0
+    assert loop.reduced_chi2 < 2.0
+    c, se = loop.estimates["muscle.damping_n_s_per_m"], loop.stderr["muscle.damping_n_s_per_m"]
+    assert abs(c / 150.0 - 1) < 0.02 and abs(c - 150.0) < 2.0 * se
+
+
 def test_per_instance_load_fields_take_effect(prior):
     n = 3
     inputs = {"load.spring_n_per_m": np.array([100.0, 300.0, 1000.0]), "scenario.setpoint": np.full(n, 0.02)}

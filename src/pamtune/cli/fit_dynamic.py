@@ -34,7 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--pressure-noise", type=float, metavar="PA", help="pressure noise RMS [Pa]")
     s.add_argument("--no-pressure", action="store_true", help="ignore a pressure column")
     s.add_argument("--loop-noise-samples", type=int, default=0, metavar="K",
-                   help="re-simulate with the sensor noise in the loop, K realisations averaged (default 0: ideal sensor)")
+                   help="re-simulate with the sensor noise in the loop: K realisations averaged, residuals weighted "
+                   "by their spread (default 0: ideal sensor)")
     s.add_argument("--global", dest="n_global", type=int, metavar="N", help="global Latin-hypercube candidates")
     s.add_argument("--starts", type=int, default=3, help="local starts (default 3)")
     s.add_argument("--seed", type=int, default=0, help="seed of the global stage")

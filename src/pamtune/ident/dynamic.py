@@ -613,6 +613,8 @@ class _Problem:
     loop_noise: float = 0.0
     noise_samples: int = 1
     noise_seed: int = 0
+    spread: list | None = None
+    _last_realisations: np.ndarray | None = field(default=None, repr=False)
 
     # transformed coordinates x in [0, 1]^p map to the bounds (log or linear)
     def to_theta(self, x: np.ndarray) -> np.ndarray:
@@ -684,8 +686,35 @@ class _Problem:
         self.n_calls += 1
         rec = rec.reshape(m, K_, E, rec.shape[1], rec.shape[2])
         status = status.reshape(m, K_ * E).max(axis=1)
+        self._last_realisations = rec
         # the expected reading: average of the noise samples
         return [rec[c].mean(axis=0) for c in range(m)], status
+
+    def set_spread_weights(self, theta: np.ndarray) -> None:
+        """Weight the residuals by the spread of the in-loop noise realisations at ``theta``.
+
+        With the sensor noise inside the loop the recorded run is one realisation; it differs
+        from the mean of the re-simulated realisations by the sensor noise *and* by the
+        realisation-to-realisation spread ``v(t)`` the loop creates, so each residual is divided
+        by ``sqrt(sigma^2 + (1 + 1/K) v(t))`` (``v`` from the K realisations at ``theta``, held
+        fixed while the parameters move: iteratively re-weighted least squares)."""
+        if self.loop_noise <= 0 or self.noise_samples < 2:
+            return
+        self.spread = None
+        self.simulate(np.atleast_2d(theta))
+        reals = self._last_realisations[0]            # (K, E, n_rec, signals)
+        K_ = reals.shape[0]
+        per = [self.predictions(reals[k]) for k in range(K_)]
+        out = []
+        for e in range(len(self.experiments)):
+            ys = np.stack([per[k][e][0] for k in range(K_)])
+            vy = ys.var(axis=0, ddof=1) * (1.0 + 1.0 / K_)
+            vp = None
+            if self.use_pressure:
+                ps = np.stack([per[k][e][1] for k in range(K_)])
+                vp = ps.var(axis=0, ddof=1) * (1.0 + 1.0 / K_)
+            out.append((vy, vp))
+        self.spread = out
 
     def predictions(self, rec: np.ndarray) -> list[tuple[np.ndarray, np.ndarray | None]]:
         """Simulated sensor reading (and pressure) on each experiment's time grid."""
@@ -710,10 +739,15 @@ class _Problem:
 
     def residuals(self, rec: np.ndarray) -> np.ndarray:
         parts = []
-        for (y, pg), ex, m in zip(self.predictions(rec), self.experiments, self.masks):
-            parts.append((y[m] - ex.position[m]) / self.sigma_y)
+        for e, ((y, pg), ex, m) in enumerate(zip(self.predictions(rec), self.experiments, self.masks)):
+            sy, sp = self.sigma_y, self.sigma_p
+            if self.spread is not None:
+                vy, vp = self.spread[e]
+                sy = np.sqrt(self.sigma_y ** 2 + vy[m])
+                sp = np.sqrt(self.sigma_p ** 2 + vp[m]) if vp is not None else sp
+            parts.append((y[m] - ex.position[m]) / sy)
             if self.use_pressure:
-                parts.append((pg[m] - ex.pressure[m]) / self.sigma_p)
+                parts.append((pg[m] - ex.pressure[m]) / sp)
         r = np.concatenate(parts)
         return np.where(np.isfinite(r), r, 1e6)
 
@@ -1066,7 +1100,11 @@ def fit_dynamic(recordings: Recording | Sequence[Recording] | str | Path, params
         sensor (as on a bench); re-simulate each candidate K times with sensor noise of the
         position noise RMS in the loop (common random numbers across candidates) and fit the
         average reading. Needed when the controller amplifies the noise (derivative gain at a
-        fast rate): the noise-free loop then behaves differently from the recorded one.
+        fast rate): the noise-free loop then behaves differently from the recorded one. With
+        K >= 2 the residuals are also weighted by the spread of the K realisations
+        (``sqrt(sigma^2 + (1 + 1/K) v(t))``, computed at the best global candidate and twice more
+        at the optimum, each time followed by a short LM polish), since the recorded run is one
+        realisation and differs from their mean by more than the sensor noise.
     n_global : int, optional
         Latin-hypercube candidates (default ``max(32, 16 p)``).
     hac_lag_s : float, optional
@@ -1200,10 +1238,19 @@ def fit_dynamic(recordings: Recording | Sequence[Recording] | str | Path, params
     sims_global = pr.n_sims
     # ---- stage 2: batched LM from the best starts
     lambdas = np.array([1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0])
+    reweight = pr.loop_noise > 0 and pr.noise_samples >= 2
+    if reweight:   # weights from the realisation spread at the best global candidate
+        pr.set_spread_weights(pr.to_theta(starts[0]))
     xs, Rs, cs, iters = _lm_batched(pr, starts, max_iter=max_iter, fd_step=fd_step, lambdas=lambdas,
                                     progress=progress)
     b = int(np.argmin(cs))
     xb, Rb, cb = xs[b], Rs[b], float(cs[b])
+    for _ in range(2 if reweight else 0):   # re-weight at the optimum, polish
+        pr.set_spread_weights(pr.to_theta(xb))
+        xs2, Rs2, cs2, it2 = _lm_batched(pr, xb[None], max_iter=max(5, max_iter // 3), fd_step=fd_step,
+                                         lambdas=lambdas, progress=progress)
+        iters += it2
+        xb, Rb, cb = xs2[0], Rs2[0], float(cs2[0])
     # ---- stage 3: Jacobian at the optimum (one call) and standard errors
     J = _jacobian(pr, xb, Rb, fd_step)
     theta = pr.to_theta(xb)
