@@ -92,6 +92,8 @@ def step_spread(p: ParameterSet, rep: DemoReport, n: int = 4096, seed: int = 0) 
 
     rng = np.random.default_rng(seed)
     X = np.column_stack([rng.uniform(lo, hi, n) for lo, hi in BOUNDS.values()])
+    # compile (or load) the kernel first, so that the timing below is the simulation alone
+    simulate_batch(p, kp=X[:256, 0], ki=X[:256, 1], kd=X[:256, 2], duration_s=10 * p["simulation.dt_s"])
     t0 = time.perf_counter()
     res = simulate_batch(p, kp=X[:, 0], ki=X[:, 1], kd=X[:, 2], objective="iae")
     wall = time.perf_counter() - t0
