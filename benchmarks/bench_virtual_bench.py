@@ -16,7 +16,9 @@ Equivalent bench time of a run (what the same study would take on hardware)::
 ``experiment_i`` and ``reset_i`` are the plant seconds the bench loop spent (the reset waits until
 the load is at rest, at least 2 s); ``compute_i`` is the measured wall time of the optimiser's
 ``tell`` + next ``ask`` on this machine (the client computes the next point while the bench
-resets; only the part longer than the reset adds to the learning time).
+resets; only the part longer than the reset adds to the learning time). On a shared, loaded
+machine wall time overstates the compute, so the CPU time of the same calls is recorded too
+(``bench_time_cpu_s``: the estimate for a dedicated client computer).
 
 Score of a run: its recommended gains (the optimiser's noise-robust recommendation) re-evaluated
 ``K`` times on a fresh virtual bench (another seed); the run's score is the mean IAE. Reported:
@@ -86,6 +88,7 @@ def one_run(optimizer: str, seed: int, budget: int, k_rescore: int, workdir: Pat
     opt = optim.make(optimizer, np.c_[lo, hi].tolist(), seed=seed, noisy=True, budget=budget)
     compute = [time.perf_counter() - t_make]
     costs, status, faults = [], [], 0
+    compute_cpu: list[float] = []
     X = opt.ask(1)
     compute[0] = time.perf_counter() - t_make
     wall0 = time.perf_counter()
@@ -103,16 +106,18 @@ def one_run(optimizer: str, seed: int, budget: int, k_rescore: int, workdir: Pat
             c, st = float(res.costs[0]), int(res.status[0])
         costs.append(c)
         status.append(st)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         opt.tell(X, [c])
         if i + 1 < budget:
             X = opt.ask(1)
         compute.append(time.perf_counter() - t0)
+        compute_cpu.append(time.process_time() - c0)
         if progress is not None and (i + 1) % 25 == 0:
             progress.write_text(json.dumps({"optimizer": optimizer, "seed": seed, "done": i + 1, "budget": budget,
                                             "experiment_s": float(sum(ev.experiment_s)), "reset_s": float(sum(ev.reset_s)),
                                             "compute_s": float(sum(compute)), "best_observed_iae": float(min(costs)),
-                                            "compute_last25_s": float(np.mean(compute[-25:]))}))
+                                            "compute_last25_s": float(np.mean(compute[-25:])),
+                                            "compute_cpu_last25_s": float(np.mean(compute_cpu[-25:]))}))
     loop_wall = time.perf_counter() - wall0
     t0 = time.perf_counter()
     rec = {n: float(v) for n, v in zip(names, opt.recommend())}
@@ -122,6 +127,8 @@ def one_run(optimizer: str, seed: int, budget: int, k_rescore: int, workdir: Pat
     comp = np.array(compute[1:budget + 1])  # compute after experiment i (tell + next ask)
     n = min(exp_s.size, comp.size)
     bench_s = float(np.sum(exp_s[:n] + np.maximum(reset_s[:n], comp[:n])) + compute[0] + t_rec)
+    cpu = np.array(compute_cpu[:n])
+    bench_cpu_s = float(np.sum(exp_s[:n] + np.maximum(reset_s[:n], cpu)) + compute[0] + t_rec)
     # score: K re-evaluations of the recommended gains on a fresh bench
     sc = OfflineBenchEvaluator(params, "iae", names, seed=50_000 + seed)
     Xr = np.array([[rec[n] for n in names]])
@@ -138,7 +145,7 @@ def one_run(optimizer: str, seed: int, budget: int, k_rescore: int, workdir: Pat
         "recommendation_rule": getattr(opt, "recommendation_rule", None),
         "score_iae_mean": float(scores_a[ok].mean()) if ok.all() else math.inf,
         "score_iae": scores, "k_rescore": k_rescore,
-        "bench_time_s": bench_s, "experiment_s": float(exp_s.sum()), "reset_s": float(reset_s.sum()),
+        "bench_time_s": bench_s, "bench_time_cpu_s": bench_cpu_s, "compute_cpu_per_eval_s": float(cpu.mean()), "experiment_s": float(exp_s.sum()), "reset_s": float(reset_s.sum()),
         "compute_s": float(comp.sum() + compute[0] + t_rec), "compute_not_hidden_s": float(np.maximum(comp[:n] - reset_s[:n], 0).sum()),
         "compute_per_eval_s": float(comp.mean()), "loop_wall_s": loop_wall,
         "aborted": int(np.sum(np.array(status) != 0)), "faults_reset": faults,
@@ -172,18 +179,23 @@ def summarise(out: Path) -> dict:
     for r in runs:
         by.setdefault(r["optimizer"], []).append(r)
     table = {}
-    print("| optimizer | runs (seeds) | budget | learning time [h] (95 % CI) | compute/eval [s] | score IAE [m s] (95 % CI) | aborted trials/run |")
-    print("|---|---|---|---|---|---|---|")
+    print("| optimizer | runs (seeds) | budget | learning time [h] (95 % CI), wall compute | same, CPU compute "
+          "| compute/eval wall / CPU [s] | score IAE [m s] (95 % CI) | aborted trials/run |")
+    print("|---|---|---|---|---|---|---|---|")
     for o, rs in sorted(by.items()):
         lt = _ci([r["bench_time_s"] / 3600 for r in rs])
+        ltc = _ci([r.get("bench_time_cpu_s", math.nan) / 3600 for r in rs])
+        cpu_pe = float(np.mean([r.get("compute_cpu_per_eval_s", math.nan) for r in rs]))
         fin = [r["score_iae_mean"] for r in rs if math.isfinite(r["score_iae_mean"])]
         sc = _ci(fin) if fin else (math.inf, math.nan)
         table[o] = {"n": len(rs), "seeds": [r["seed"] for r in rs], "learning_time_h": lt, "score_iae": sc,
+                    "learning_time_cpu_h": ltc, "compute_cpu_per_eval_s": cpu_pe,
                     "n_score_finite": len(fin),
                     "compute_per_eval_s": float(np.mean([r["compute_per_eval_s"] for r in rs])),
                     "aborted_per_run": float(np.mean([r["aborted"] for r in rs]))}
         print(f"| {o} | {len(rs)} ({','.join(str(r['seed']) for r in rs)}) | {rs[0]['budget']} | "
-              f"{lt[0]:.3f} ± {lt[1]:.3f} | {table[o]['compute_per_eval_s']:.3f} | "
+              f"{lt[0]:.3f} ± {lt[1]:.3f} | {ltc[0]:.3f} ± {ltc[1]:.3f} | "
+              f"{table[o]['compute_per_eval_s']:.3f} / {cpu_pe:.3f} | "
               f"{sc[0]:.5f} ± {sc[1]:.5f} ({len(fin)}/{len(rs)} finite) | {table[o]['aborted_per_run']:.1f} |")
     if "swoa" in table and "skopt" in table:
         s, b = table["swoa"], table["skopt"]
