@@ -50,6 +50,7 @@ LATCHABLE = ("sensor_stall", "sensor_invalid", "driver", "not_at_rest", "range",
 _KEYS = {"kp_max", "ki_max", "kd_max", "duty_max", "y_min", "y_max", "max_duration_s", "sensor_timeout_s",
          "client_timeout_s", "reset_min_s", "reset_max_s", "rest_band", "rest_window_s", "on_abort", "latch_on",
          "good_kp", "good_ki", "good_kd", "virtual", "beaglebone", "state_dir", "rate_hz", "max_frame_bytes",
+         "max_connections",
          "invalid_ticks"}
 
 

@@ -229,6 +229,7 @@ class BenchServer:
         self.secret = secret
         self.guard = pr.ReplayGuard(secret, replay_window_s) if secret else None
         self.max_frame = int(b.get("max_frame_bytes", pr.MAX_FRAME_BYTES))
+        self.max_connections = int(b.get("max_connections", 16))
         self.lock = threading.RLock()
         self.state = "idle"
         self.fault_reason: str | None = None
@@ -308,9 +309,18 @@ class BenchServer:
     def _make_tcp(self, host: str, port: int) -> socketserver.ThreadingTCPServer:
         server = self
 
+        slots = threading.BoundedSemaphore(self.max_connections)
+
         class Handler(socketserver.BaseRequestHandler):
             def handle(self) -> None:  # one connection
-                server._serve_connection(self.request, self.client_address)
+                if not slots.acquire(blocking=False):
+                    server._reject("busy", f"more than {server.max_connections} open connections; closed",
+                                   self.client_address)
+                    return
+                try:
+                    server._serve_connection(self.request, self.client_address)
+                finally:
+                    slots.release()
 
         class TCP(socketserver.ThreadingTCPServer):
             allow_reuse_address = True
