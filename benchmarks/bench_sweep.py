@@ -166,7 +166,13 @@ def main(argv=None) -> int:
     full_grid = parse_grid(FULL_GRID)
     full_chunk = default_chunk(params, full_grid, 2)
     full_chunks = int(np.prod(full_grid.chunk_grid(full_grid.chunk_shape(full_chunk))))
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=Path(__file__).parent, timeout=10).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
     res: dict = {"machine": {"cpus": os.cpu_count(), "load_at_start": _load()},
+                 "pamtune": {"version": pamtune.__version__, "commit": commit},
                  "scenario": {"config": "thesis-table1", "duration_s": params["scenario.duration_s"],
                               "dt_s": params["simulation.dt_s"], "steps": n_steps, "objective": "iae", "kd": 1.0},
                  "full_map": {"points": FULL_POINTS, "default_chunk_points": full_chunk, "chunks": full_chunks},
@@ -242,7 +248,7 @@ def main(argv=None) -> int:
         return 0
     print()
     print(f"thesis fig. 41 map: {FULL_POINTS} simulations x {n_steps} steps; subset kp, ki = 0:1000:{args.stride} "
-          f"(machine: {os.cpu_count()} CPUs, shared; load averages shown)")
+          f"(machine: {os.cpu_count()} CPUs, shared; load averages shown; pamtune {res['pamtune']})")
     print("full map EXTRAPOLATED from the subset: 'wall' = at the measured rate and load; 'cpu' = from the CPU "
           "seconds per simulation, as if the slots (threads/workers) had their cores to themselves")
     print(f"{'configuration':44s} {'sim/s':>7s} {'sim/cpu-s':>9s} {'subset wall':>11s} {'full, wall':>11s} "
