@@ -53,6 +53,15 @@ def test_noise_stream_depends_on_seed_and_index_only():
     assert len(set(np.round(a.iae, 12))) > 60   # instances get distinct streams
 
 
+def test_per_instance_seeds():
+    kw = dict(duration_s=0.3, inputs={"sensor.noise_std": 5e-4}, kp=np.full(4, 800.0), ki=100.0, kd=16.0)
+    a = simulate_batch("thesis-table1", seeds=np.array([11, 12, 13, 14], dtype=np.uint64), **kw)
+    b = simulate_batch("thesis-table1", seeds=np.array([13, 99, 11, 7], dtype=np.uint64), **kw)
+    assert a.iae[0] == b.iae[2] and a.iae[2] == b.iae[0] and a.iae[1] != b.iae[1]
+    with pytest.raises(ConfigError, match="seeds"):
+        simulate_batch("thesis-table1", seeds=np.array([1, 2]), **kw)
+
+
 def _independent_open_loop(p, t_end):
     """The fill phase (valve fully open, exhaust shut) written directly from the models, solved by
     scipy's Radau with tight tolerances."""

@@ -195,7 +195,7 @@ class SimulationResult:
 def simulate_batch(params: ParameterSet | str | Mapping[str, Any] = "thesis-table1", *,
                    objective: str | _obj.Objective | Any | None = None, record: bool | int = False,
                    backend: str | None = None, threads: int | None = None, seed: int | None = None,
-                   stop_on_cross: bool = False, cap: float | np.ndarray | None = None,
+                   seeds: np.ndarray | None = None, stop_on_cross: bool = False, cap: float | np.ndarray | None = None,
                    initial_y: float | np.ndarray | None = None, duration_s: float | None = None,
                    dt_s: float | None = None, method: str | None = None, n: int | None = None,
                    inputs: Mapping[str, Any] | None = None, **per_instance: Any) -> BatchResult:
@@ -217,6 +217,9 @@ def simulate_batch(params: ParameterSet | str | Mapping[str, Any] = "thesis-tabl
     seed : int, optional
         Sensor-noise seed (default ``sensor.seed``); instance i uses a stream derived from
         ``(seed, i)``, independent of how the batch is split.
+    seeds : array of uint64, optional
+        One noise seed per instance instead (e.g. derived from a trial id, so that an
+        evaluation's noise does not depend on the batch it was asked in).
     stop_on_cross : bool
         Stop an instance when it first passes the set-point (the thesis's shortcut for
         "no overshoot" objectives; status 1).
@@ -252,8 +255,18 @@ def simulate_batch(params: ParameterSet | str | Mapping[str, Any] = "thesis-tabl
     nb = P.shape[0]
     opts, dt = _packing.options(p, record_every=rec_every, stop_on_cross=stop_on_cross, cap_metric=cap_metric,
                        duration_s=duration_s, dt_s=dt_s, method=method)
-    base_seed = int(p["sensor.seed"] if seed is None else seed)
-    seeds = _instance_seeds(base_seed, nb)
+    if seeds is None:
+        base_seed = int(p["sensor.seed"] if seed is None else seed)
+        seeds = _instance_seeds(base_seed, nb)
+    else:
+        if seed is not None:
+            raise ConfigError("seeds", "(array)", "either seed= or seeds=, not both")
+        try:
+            seeds = np.ascontiguousarray(np.asarray(seeds).astype(np.uint64, casting="unsafe").reshape(-1))
+        except (TypeError, ValueError):
+            raise ConfigError("seeds", seeds, "an array of non-negative integers, one per instance") from None
+        if seeds.shape[0] != nb:
+            raise ConfigError("seeds", f"{seeds.shape[0]} seeds", f"one per instance ({nb})")
     out = np.empty((nb, len(K.OUT_FIELDS)))
     rec = np.empty((nb, max(int(opts[K.OPT_N_REC]), 1), K.N_SIGNALS))
     get_backend(backend or default_backend())(P, opts, dt, seeds, out, rec, threads=threads)
