@@ -259,6 +259,9 @@ def test_coarse_map_figure_marks_and_optimum(p, tmp_path):
     i = np.unravel_index(np.nanargmin(direct), direct.shape)
     assert f.optimum == {"cost": direct[i], "kp": [0, 250, 500, 750, 1000][i[0]], "ki": [0, 300, 600][i[1]]}
     assert f.path.endswith("map_iae.png") and (tmp_path / "fig" / "map_iae.png").stat().st_size > 5000
-    with pytest.raises(ConfigError) as e:
-        coarse_map_figure(p, kp=(10, 0, 5), out_dir=tmp_path)
-    assert e.value.field == "kp"
+    for bad in ((10, 0, 5), (0, 10, 2.5), (0, 10)):
+        with pytest.raises(ConfigError) as e:
+            coarse_map_figure(p, kp=bad, out_dir=tmp_path)
+        assert e.value.field == "kp" and "(lo, hi, n)" in e.value.allowed
+    g = coarse_map_figure(p, kp=(0, 1000, 3.0), ki=[0.0, 300.0], out_dir=tmp_path / "g")   # whole float n: fine
+    assert g.map.shape == (3, 2)

@@ -357,12 +357,16 @@ class MapFigure:
 
 
 def _axis_values(name: str, v: Any) -> Any:
-    """``(lo, hi, n)`` tuple -> ``n`` evenly spaced values; strings, arrays, lists, scalars unchanged."""
-    if isinstance(v, tuple) and len(v) == 3 and isinstance(v[2], (int, np.integer)) and not isinstance(v[2], bool):
-        lo, hi, n = float(v[0]), float(v[1]), int(v[2])
-        if n < 1 or not hi >= lo:
-            raise ConfigError(name, v, "(lo, hi, n) with hi >= lo and n >= 1 points")
-        return np.linspace(lo, hi, n)
+    """A tuple is ``(lo, hi, n)`` -> ``n`` evenly spaced values; strings, arrays, lists, scalars unchanged."""
+    if isinstance(v, tuple):
+        try:
+            lo, hi, n = (float(t) for t in v)
+        except (TypeError, ValueError):
+            raise ConfigError(name, v, "(lo, hi, n) as a tuple; a list or array of values; 'lo:hi:step'; "
+                                       "or a number") from None
+        if not (n >= 1 and n == int(n) and hi >= lo):
+            raise ConfigError(name, v, "(lo, hi, n) with hi >= lo and a whole number n >= 1 of points")
+        return np.linspace(lo, hi, int(n))
     return v
 
 
@@ -379,9 +383,9 @@ def coarse_map_figure(params: ParameterSet | str, *, objective: str = "iae", kp:
         The system.
     objective : str
         Objective name.
-    kp, ki, kd : tuple (lo, hi, n), str, array-like or float
-        ``(lo, hi, n)``: ``n`` evenly spaced values from lo to hi (both included);
-        ``"lo:hi:step"``; a list/array of values; or a scalar (a constant). Default: 41 x 41
+    kp, ki, kd : tuple (lo, hi, n), str, list/array or float
+        A tuple is always ``(lo, hi, n)``: ``n`` evenly spaced values from lo to hi (both
+        included); ``"lo:hi:step"``; a list/array of values; or a scalar (a constant). Default: 41 x 41
         points on 0-4000 for kp and ki, kd = 1.
     out_dir : str or Path
         Folder of the figure (created).
