@@ -265,3 +265,23 @@ def test_coarse_map_figure_marks_and_optimum(p, tmp_path):
         assert e.value.field == "kp" and "(lo, hi, n)" in e.value.allowed
     g = coarse_map_figure(p, kp=(0, 1000, 3.0), ki=[0.0, 300.0], out_dir=tmp_path / "g")   # whole float n: fine
     assert g.map.shape == (3, 2)
+
+
+def test_plot_overlays_a_real_tuning_study(p, tmp_path, capsys):
+    """A study written by pamtune.study (SQLite) on a map: its trials and its recommendation."""
+    optuna = pytest.importorskip("optuna")
+    from pamtune.study import tune
+    from pamtune.sweep.maps import load_study_points
+    db = tmp_path / "runs.db"
+    res = tune(p, objective="iae", optimizer="random", budget=12, batch=6, seed=1,
+               bounds={"kp": (0, 1000), "ki": (0, 600), "kd": (0, 5)}, storage=str(db), study_name="s1")
+    pts, rec = load_study_points(f"sqlite:///{db}", "s1")
+    trials = optuna.load_study(study_name="s1", storage=f"sqlite:///{db}").trials
+    assert len(pts["kp"]) == sum(t.state.name == "COMPLETE" for t in trials) > 0
+    assert rec and rec[0] == pytest.approx({k: res.recommended[k] for k in ("kp", "ki", "kd")})
+    out = str(tmp_path / "m.zarr")
+    run_sweep(p, SweepSettings(parse_grid("kp=0:1000:500,ki=0:600:300,kd=1")), out, progress=False)
+    rc, text = _main(capsys, "plot", out, "--study", f"sqlite:///{db}", "--study-name", "s1",
+                     "--out", str(tmp_path / "m.png"), "--json")
+    assert rc == 0, text
+    assert (tmp_path / "m.png").stat().st_size > 5000

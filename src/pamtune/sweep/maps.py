@@ -461,8 +461,9 @@ def load_study_points(storage: str, study_name: str | None) -> tuple[dict[str, n
     """Evaluated and recommended points of an Optuna study (RDB storage, e.g. ``sqlite:///runs.db``).
 
     Evaluated points are the complete trials' params; recommended points come from the study's
-    user attribute ``"recommended"`` (a mapping of gains, a list of them, or a list of values in
-    the trials' parameter order) and from trials whose user attribute ``"recommended"`` is true.
+    user attribute ``"recommended"`` (``{"gains": {...}, ...}`` as :mod:`pamtune.study` writes it,
+    a mapping of gains, a list of them, or a list of values in the trials' parameter order) and
+    from trials whose user attribute ``"recommended"`` is true.
     """
     try:
         import optuna
@@ -480,8 +481,10 @@ def load_study_points(storage: str, study_name: str | None) -> tuple[dict[str, n
     ra = st.user_attrs.get("recommended")
     order = list(trials[0].params) if trials else names
     for r in (ra if isinstance(ra, list) and ra and not isinstance(ra[0], (int, float)) else [ra]):
+        if isinstance(r, Mapping) and isinstance(r.get("gains"), Mapping):   # pamtune.study's form
+            r = r["gains"]
         if isinstance(r, Mapping):
-            rec.append({k: float(v) for k, v in r.items() if isinstance(v, (int, float))})
+            rec.append({k: float(v) for k, v in r.items() if k in names and isinstance(v, (int, float))})
         elif isinstance(r, (list, tuple)) and r:
             rec.append({k: float(v) for k, v in zip(order, r)})
     for t in trials:
