@@ -25,7 +25,7 @@ import pamtune.optim as po
 TARGET_MS = 1.0
 
 
-def measure(name: str, budget: int, batch: int, noisy: bool, seed: int) -> dict:
+def measure(name: str, budget: int, batch: int, noisy: bool, seed: int, rec: bool = True) -> dict:
     """One run: returns ask+tell ms per evaluation and the time of one recommend()."""
     d = 3
     opt = po.make(name, bounds=[(0.0, 5000.0), (0.0, 4000.0), (0.0, 20.0)], seed=seed,
@@ -47,8 +47,9 @@ def measure(name: str, budget: int, batch: int, noisy: bool, seed: int) -> dict:
         t_opt += (t1 - t0) + (t3 - t2)
         n += m
     t4 = time.perf_counter()
-    opt.recommend()
-    t_rec = time.perf_counter() - t4
+    if rec:
+        opt.recommend()
+    t_rec = time.perf_counter() - t4 if rec else float("nan")
     return {"ms_per_eval": 1e3 * t_opt / budget, "recommend_ms": 1e3 * t_rec, "rule": opt.recommendation_rule}
 
 
@@ -58,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budgets", default="500,2000")
     ap.add_argument("--batches", default="1,64")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--no-recommend", action="store_true", help="do not time recommend()")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     rows = []
@@ -65,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
         for budget in map(int, a.budgets.split(",")):
             for batch in map(int, a.batches.split(",")):
                 for noisy in (False, True):
-                    rs = [measure(name, budget, batch, noisy, s) for s in range(a.repeats)]
+                    rs = [measure(name, budget, batch, noisy, s, not a.no_recommend)
+                          for s in range(a.repeats)]
                     rows.append({"algorithm": name, "budget": budget, "batch": batch, "noisy": noisy,
                                  "ms_per_eval": statistics.median(r["ms_per_eval"] for r in rs),
                                  "ms_per_eval_max": max(r["ms_per_eval"] for r in rs),

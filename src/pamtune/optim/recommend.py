@@ -19,13 +19,36 @@ Rules implemented here (names are the values of ``Optimizer.recommendation_rule`
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
 import numpy as np
 
 from .base import as_finite_worst
 
-__all__ = ["argmin_observed", "best_mean", "gp_mean_evaluated", "quad_features", "fit_local_quadratic",
+__all__ = ["single_blas_thread", "argmin_observed", "best_mean", "gp_mean_evaluated", "quad_features", "fit_local_quadratic",
            "LocalQuadratic"]
+
+
+_CONTROLLER = None
+
+
+def single_blas_thread() -> Any:
+    """Context manager limiting BLAS to one thread (small matrices; see :func:`gp_mean_evaluated`).
+
+    A multi-threaded OpenBLAS busy-waits on a loaded machine: on the shared 2-core machine the
+    GP fit took 58 s instead of 2 s, and SWOA's local fits 1.6 instead of 0.1 ms per evaluation.
+    """
+    global _CONTROLLER
+    try:
+        if _CONTROLLER is None:
+            from threadpoolctl import ThreadpoolController
+
+            _CONTROLLER = ThreadpoolController()
+        return _CONTROLLER.limit(limits=1, user_api="blas")
+    except Exception:  # threadpoolctl missing or failing: run unlimited
+        import contextlib
+
+        return contextlib.nullcontext()
 
 
 def argmin_observed(U: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -80,10 +103,12 @@ def gp_mean_evaluated(U: np.ndarray, y: np.ndarray, max_points: int = 300,
               + WhiteKernel(0.5, (1e-4, 1e1)))
     gp = GaussianProcessRegressor(kernel, normalize_y=False, n_restarts_optimizer=0,
                                   random_state=seed)
-    with warnings.catch_warnings():
+    # one BLAS thread: the matrices are small (<= 300 x 300), and a multi-threaded OpenBLAS on a
+    # loaded machine busy-waits (measured: 58 s instead of 2.2 s per fit with 2 threads at load 14)
+    with warnings.catch_warnings(), single_blas_thread():
         warnings.simplefilter("ignore")
         gp.fit(U, z)
-    m = gp.predict(U)
+        m = gp.predict(U)
     return U[int(np.argmin(m))]
 
 

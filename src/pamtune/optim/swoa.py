@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 
 from .base import Optimizer, OptionSpec, one_of, pos_int, positive, unit_open, as_finite_worst
-from .recommend import fit_local_quadratic, fit_local_quadratic_cv
+from .recommend import fit_local_quadratic, fit_local_quadratic_cv, single_blas_thread
 
 AUTO_BANDWIDTHS = (0.35, 0.5, 0.7, 1.0, 1.5)
 
@@ -269,6 +269,10 @@ class SWOA(_SwoaBase):
         return fit_local_quadratic(U, y, self.centre, float(bw) * scale)
 
     def _choose(self, S: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+        with single_blas_thread():
+            return self._choose_smoothed(S, J)
+
+    def _choose_smoothed(self, S: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         model = self._model()
         U, y = self.archive
         lo, hi = self._wlo, self._whi
@@ -312,7 +316,8 @@ class SWOA(_SwoaBase):
             return self._argmin_observed()
         if rule == "model-min":
             lo, hi = self.window_bounds()
-            model = self._model(lo, hi)
+            with single_blas_thread():
+                model = self._model(lo, hi)
             if model is not None:
                 m = model.minimiser(lo, hi)
                 if m is not None:
