@@ -260,3 +260,22 @@ def test_improves_on_deterministic_sphere(name):
         X = opt.ask(2)
         opt.tell(X, f(X))
     assert f(opt.recommend()[None])[0] < 0.5
+
+
+def test_separable_local_model_recovers_a_separable_quadratic():
+    from pamtune.optim.recommend import fit_local_quadratic
+
+    rng = np.random.default_rng(0)
+    U = rng.random((40, 3))
+    f = lambda U: 2 * (U[:, 0] - 0.3) ** 2 + (U[:, 1] - 0.6) ** 2 + 3 * (U[:, 2] - 0.5) ** 2
+    m = fit_local_quadratic(U, f(U), np.full(3, 0.5), bandwidth=10.0, ridge=1e-12, diag=True)
+    assert np.allclose(m.minimiser(np.zeros(3), np.ones(3)), [0.3, 0.6, 0.5], atol=1e-6)
+    assert np.allclose(m.H, np.diag(np.diag(m.H))), "no cross terms"
+    # too few points for the full model (10 coefficients) but enough for the separable one (7)
+    assert fit_local_quadratic(U[:12], f(U[:12]), np.full(3, 0.5), 10.0) is None
+    assert fit_local_quadratic(U[:12], f(U[:12]), np.full(3, 0.5), 10.0, diag=True) is not None
+    opt = po.make("swoa", bounds=[(0, 1)] * 3, seed=1, noisy=True, budget=60, model="diag")
+    while not opt.done:
+        X = opt.ask(4)
+        opt.tell(X, f(X))
+    assert f(opt.recommend()[None])[0] < 0.05

@@ -160,7 +160,7 @@ class LocalQuadratic:
 
 
 def fit_local_quadratic(U: np.ndarray, y: np.ndarray, centre: np.ndarray,
-                        bandwidth: float, ridge: float = 1e-6) -> LocalQuadratic | None:
+                        bandwidth: float, ridge: float = 1e-6, diag: bool = False) -> LocalQuadratic | None:
     """Fit a Gaussian-kernel weighted quadratic model around ``centre``.
 
     Parameters
@@ -175,6 +175,9 @@ def fit_local_quadratic(U: np.ndarray, y: np.ndarray, centre: np.ndarray,
         Standard deviation of the Gaussian weights (unit-cube units).
     ridge : float
         Tikhonov regularisation relative to the weighted Gram matrix's trace.
+    diag : bool
+        Separable model without cross terms (1 + 2d coefficients instead of
+        1 + d + d(d+1)/2): needs fewer points.
 
     Returns
     -------
@@ -184,12 +187,18 @@ def fit_local_quadratic(U: np.ndarray, y: np.ndarray, centre: np.ndarray,
     U = np.asarray(U, dtype=float)
     y = as_finite_worst(np.asarray(y, dtype=float))
     n, d = U.shape
-    p = 1 + d + d * (d + 1) // 2
+    p_full = 1 + d + d * (d + 1) // 2
+    p = 1 + 2 * d if diag else p_full
     r2 = np.sum((U - centre) ** 2, axis=1)
     w = np.exp(-0.5 * r2 / bandwidth ** 2)
     if w.sum() ** 2 / max(np.sum(w ** 2), 1e-300) < 1.5 * p:  # effective sample size
         return None
     F = quad_features(U - centre)
+    if diag:
+        iu = np.triu_indices(d)
+        sq = 1 + d + np.nonzero(iu[0] == iu[1])[0]
+        cols = np.r_[np.arange(1 + d), sq]
+        F = F[:, cols]
     sw = np.sqrt(w)
     A = F * sw[:, None]
     b = y * sw
@@ -200,7 +209,12 @@ def fit_local_quadratic(U: np.ndarray, y: np.ndarray, centre: np.ndarray,
     except np.linalg.LinAlgError:
         return None
     coef = Ginv @ (A.T @ b)
-    model = LocalQuadratic(coef, np.asarray(centre, dtype=float))
+    if diag:
+        full = np.zeros(p_full)
+        full[cols] = coef
+    else:
+        full = coef
+    model = LocalQuadratic(full, np.asarray(centre, dtype=float))
     # leave-one-out residuals of the weighted fit (hat-matrix identity)
     h = w * np.einsum("ij,jk,ik->i", F, Ginv, F)
     model.loo = (y - F @ coef) / np.maximum(1.0 - h, 1e-6)
@@ -209,7 +223,7 @@ def fit_local_quadratic(U: np.ndarray, y: np.ndarray, centre: np.ndarray,
 
 def fit_local_quadratic_cv(U: np.ndarray, y: np.ndarray, centre: np.ndarray,
                            bandwidths: "np.ndarray | list[float]", lo: np.ndarray,
-                           hi: np.ndarray) -> LocalQuadratic | None:
+                           hi: np.ndarray, diag: bool = False) -> LocalQuadratic | None:
     """Local quadratic with the bandwidth chosen by leave-one-out cross-validation.
 
     Each bandwidth's model is scored by its mean squared leave-one-out residual over the points
@@ -221,7 +235,7 @@ def fit_local_quadratic_cv(U: np.ndarray, y: np.ndarray, centre: np.ndarray,
     sel = inwin if inwin.sum() >= 5 else np.ones(U.shape[0], dtype=bool)
     best, best_s = None, np.inf
     for bw in bandwidths:
-        m = fit_local_quadratic(U, y, centre, float(bw))
+        m = fit_local_quadratic(U, y, centre, float(bw), diag=diag)
         if m is None:
             continue
         s = float(np.mean(m.loo[sel] ** 2))

@@ -225,6 +225,9 @@ class SWOA(_SwoaBase):
         "smooth": OptionSpec(True, one_of(True, False), "True | False", "local quadratic smoothing"),
         "bandwidth": OptionSpec("auto", lambda v: v == "auto" or positive(v), "'auto' or a number > 0",
                                 "kernel sd / window width ('auto': leave-one-out CV)"),
+        "model": OptionSpec("full", one_of("full", "diag", "auto"), "'full' | 'diag' | 'auto'",
+                            "local model: full quadratic, separable (no cross terms), or full "
+                            "with a separable fallback while too few points support the full one"),
         "min_window": OptionSpec(1e-6, positive, "a number > 0", "stop below this width"),
         "recommend": OptionSpec("auto", one_of("auto", "argmin-observed", "window-centre", "model-min"),
                                 "auto | argmin-observed | window-centre | model-min", ""),
@@ -264,9 +267,17 @@ class SWOA(_SwoaBase):
             lo, hi = self._wlo, self._whi
         scale = float(np.max(self.eps))
         bw = self.options["bandwidth"]
+        diag_first = self.options.get("model") == "diag"
         if bw == "auto":
-            return fit_local_quadratic_cv(U, y, self.centre, [b * scale for b in AUTO_BANDWIDTHS], lo, hi)
-        return fit_local_quadratic(U, y, self.centre, float(bw) * scale)
+            bws = [b * scale for b in AUTO_BANDWIDTHS]
+            m = fit_local_quadratic_cv(U, y, self.centre, bws, lo, hi, diag=diag_first)
+            if m is None and self.options.get("model") == "auto":
+                m = fit_local_quadratic_cv(U, y, self.centre, bws, lo, hi, diag=True)
+            return m
+        m = fit_local_quadratic(U, y, self.centre, float(bw) * scale, diag=diag_first)
+        if m is None and self.options.get("model") == "auto":
+            m = fit_local_quadratic(U, y, self.centre, float(bw) * scale, diag=True)
+        return m
 
     def _choose(self, S: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         with single_blas_thread():
