@@ -145,7 +145,9 @@ def step_tuning(p: ParameterSet, rep: DemoReport, budget: int = 150,
     results = {}
     for name in optimizers:
         t0 = time.perf_counter()
-        results[name] = tune(p, objective="iae", optimizer=name, budget=budget, bounds=BOUNDS, seed=seed)
+        # 10 asks: small enough batches for the adaptive optimisers to adapt within the budget
+        results[name] = tune(p, objective="iae", optimizer=name, budget=budget, bounds=BOUNDS, seed=seed,
+                             batch=max(1, budget // 10))
         rep.timings_s[f"tune_{name}"] = time.perf_counter() - t0
     fig, ax = plt.subplots(figsize=(6.5, 3.8))
     rows = []
@@ -172,7 +174,7 @@ def step_tuning(p: ParameterSet, rep: DemoReport, budget: int = 150,
                                   "rule": r.recommendation_rule} for name, r in results.items()}
     rep.sections.append(
         "## 3. Tuning in simulation\n\n"
-        f"Each optimiser gets {budget} evaluations of the IAE on the box above (seed {seed}); the table gives the "
+        f"Each optimiser gets {budget} evaluations of the IAE on the box above (seed {seed}, 10 batches); the table gives the "
         "gains it recommends (by its declared rule) and their IAE. The thesis's SA took 5-12 h per run for Table 3.\n\n"
         + _table(["optimiser", "kp", "ki", "kd", "rule", "IAE [m s]", "wall [s]"], rows)
         + f"\n\n![convergence]({cp.name})\n![responses]({rp.name})\n")
