@@ -279,3 +279,23 @@ def test_separable_local_model_recovers_a_separable_quadratic():
         X = opt.ask(4)
         opt.tell(X, f(X))
     assert f(opt.recommend()[None])[0] < 0.05
+
+
+def test_swoa_model_min_does_not_extrapolate_beyond_its_data():
+    """Noisy objective whose minimum over the box is on the face x0 = 0: the recommendation stays
+    within the range of the evaluated points of the final window (the local quadratic is not
+    trusted beyond its data; on the virtual bench it once recommended kp = 0)."""
+    rng = np.random.default_rng(5)
+    opt = po.make("swoa", bounds=[(0.0, 1.0), (0.0, 1.0)], seed=3, noisy=True, budget=300)
+    assert opt.recommendation_rule == "model-min"
+    while opt.n_told < 300 and not opt.done:
+        X = opt.ask(10)
+        y = (X[:, 0] + 0.5) ** 2 + (X[:, 1] - 0.5) ** 2 + 0.05 * rng.standard_normal(len(X))
+        opt.tell(X, y)
+    rec = opt.recommend()
+    lo, hi = opt.window_bounds()
+    U, _ = opt.archive
+    inwin = np.all((U >= lo - 1e-12) & (U <= hi + 1e-12), axis=1)
+    assert inwin.sum() > 2
+    assert np.all(rec >= U[inwin].min(axis=0) - 1e-9) and np.all(rec <= U[inwin].max(axis=0) + 1e-9)
+    assert rec[0] < 0.15 and abs(rec[1] - 0.5) < 0.15   # and it is still near the best corner

@@ -203,7 +203,8 @@ class SWOA(_SwoaBase):
       budget).
 
     Recommendation: ``auto`` = ``model-min`` under noise (the minimiser of the local quadratic model
-    inside the current window when it is convex, else the window centre) and ``argmin-observed``
+    inside the current window and within the range of the window's evaluated points, when the model
+    is convex, else the window centre) and ``argmin-observed``
     for deterministic objectives; ``window-centre`` is also available.
     """
 
@@ -330,6 +331,14 @@ class SWOA(_SwoaBase):
             with single_blas_thread():
                 model = self._model(lo, hi)
             if model is not None:
+                # the model's minimiser, not beyond the evaluated points of the window (the
+                # quadratic is not trusted where it has no data: on the virtual bench it once
+                # extrapolated to the box face kp = 0)
+                U, _ = self.archive
+                inwin = np.all((U >= lo - 1e-12) & (U <= hi + 1e-12), axis=1)
+                if inwin.sum() > self.dim:
+                    lo = np.maximum(lo, U[inwin].min(axis=0))
+                    hi = np.minimum(hi, U[inwin].max(axis=0))
                 m = model.minimiser(lo, hi)
                 if m is not None:
                     return m
