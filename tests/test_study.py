@@ -284,3 +284,14 @@ def test_report_files(params, tmp_path):
 
 def test_top_level_tune_is_the_study_api():
     assert pamtune.tune is tune
+
+
+def test_recommendation_history_is_thinned_but_ends_at_the_last_evaluation(params):
+    """One recommend() per recorded point (they can cost a GP fit each): every batch up to 20
+    evaluations, then every ~15 % more, and always the final one."""
+    r = tune(params, optimizer="random", budget=200, batch=2, seed=1, noise={"sensor_std": 1e-4})
+    rn = r.recommendation_history[0]
+    assert rn[-1] == 200 and len(rn) < 45 and list(rn) == sorted(set(rn))
+    assert all(b - a == 2 for a, b in zip(rn, rn[1:]) if b <= 20)
+    assert all(b <= 1.15 * a + 2 for a, b in zip(rn, rn[1:]) if a >= 20)
+    assert len(r.convergence()["rec_cost"]) == len(rn[rn > 0])

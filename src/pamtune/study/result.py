@@ -207,7 +207,7 @@ class TuneResult:
 
     def plot(self, path: str | None = None, ax: Any = None) -> Any:
         """Convergence plot: best observed cost so far and the noise-free cost of the
-        recommendation after each batch, against evaluations.
+        recommendation along the study (every batch up to 20 evaluations, then about every 15 % more), against evaluations.
 
         Parameters
         ----------

@@ -393,7 +393,8 @@ class Study:
             recs = [r for r in full if r is not None]
             hist.add_batch(recs)
             opt.tell(Xa, [r.cost for r in recs])
-            hist.add_recommendation(opt, self.names)
+            if hist.due():
+                hist.add_recommendation(opt, self.names)
             n_replayed += len(rs)
             start += bs
         return n_replayed, n_new
@@ -416,9 +417,13 @@ class Study:
                               "is writing it; wait for it, kill it, or pass --takeover)")
 
     def _set_recommended(self, opt: Any, hist: "_History", finished: bool = False) -> None:
-        if not finished:
-            hist.add_recommendation(opt, self.names)
-        x = opt.recommend()
+        # a recommendation can be costly (a GP fit, skopt's expected_minimum): one call, on the
+        # history's schedule (every batch early on, then about every 15 % more evaluations) and
+        # at the end; replay follows the same schedule, so resumed studies stay identical
+        if not finished and not hist.due():
+            return
+        x = np.asarray(opt.recommend(), dtype=float).copy()
+        hist.add_recommendation(opt, self.names, x)
         self.store.set_attr("recommended", {
             "gains": {n: float(v) for n, v in zip(self.names, x)}, "rule": opt.recommendation_rule,
             "n_evals": hist.n, "time": time.time(), "owner": self._owner(), "finished": finished})
@@ -431,7 +436,7 @@ def _own_stop(opt: Any) -> bool:
 
 
 class _History:
-    """Evaluations in tell order and the recommendation after each batch."""
+    """Evaluations in tell order and the recommendations along the way."""
 
     def __init__(self, d: int) -> None:
         self.d = d
@@ -448,11 +453,23 @@ class _History:
         self.records.extend(recs)
         self.n_batches += 1
 
-    def add_recommendation(self, opt: Any, names: Sequence[str]) -> None:
+    #: Recommendations are recorded after every batch up to this many evaluations, then each time
+    #: the evaluations have grown by :attr:`REC_GROWTH` since the last one (and at the end).
+    REC_EVERY_UP_TO = 20
+    REC_GROWTH = 1.15
+
+    def due(self) -> bool:
+        """True when the recommendation after the current batch belongs to the history."""
+        if self.rec_n and self.rec_n[-1] == self.n:
+            return False
+        return (self.n <= self.REC_EVERY_UP_TO or not self.rec_n
+                or self.n >= self.REC_GROWTH * self.rec_n[-1])
+
+    def add_recommendation(self, opt: Any, names: Sequence[str], x: np.ndarray | None = None) -> None:
         if self.rec_n and self.rec_n[-1] == self.n:
             return
         self.rec_n.append(self.n)
-        self.rec_x.append(np.asarray(opt.recommend(), dtype=float).copy())
+        self.rec_x.append(np.asarray(opt.recommend() if x is None else x, dtype=float).copy())
 
     def best_cost(self) -> float:
         c = [r.cost for r in self.records if math.isfinite(r.cost)]
