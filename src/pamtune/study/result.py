@@ -133,8 +133,8 @@ class TuneResult:
         return self._scores
 
     def convergence(self) -> dict[str, np.ndarray]:
-        """Best-so-far observed cost per evaluation and the noise-free cost of the recommendation
-        after each batch.
+        """Best-so-far observed cost per evaluation and the noise-free cost of the recommendations
+        recorded along the study (every batch up to 20 evaluations, then about every 15 % more).
 
         Returns
         -------
