@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
 import zarr
 
 import pamtune
+from _procs import sigkill_when
 from pamtune.sweep import SweepSettings, open_map, parse_grid, run_sweep
 
 
@@ -80,24 +79,12 @@ def test_sigkill_mid_sweep_then_resume(tmp_path):
     args = [sys.executable, "-m", "pamtune", "sweep", "thesis-table1", "--grid", "kp=0:5900:100,ki=0:635:5,kd=1",
             "--duration", "0.5", "--chunk", "128", "--workers", "1", "--out", out, "--json"]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
-    try:
-        while time.monotonic() < deadline:
-            d = _done(out)
-            if d is not None and d.sum() >= 3:
-                break
-            if proc.poll() is not None:
-                pytest.fail(f"sweep ended before it could be killed: {proc.returncode} {proc.stderr.read()!r}")
-            time.sleep(0.02)
-        else:
-            pytest.fail("sweep did not finish 3 chunks within 120 s")
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == -signal.SIGKILL
+
+    def three_chunks_done():
+        d = _done(out)
+        return d is not None and d.sum() >= 3
+
+    sigkill_when(proc, three_chunks_done, "the sweep (3 chunks)")
     root = zarr.open_group(out, mode="r")
     done_at_kill = root["chunks/done"][...].astype(bool)
     t_at_kill = root["chunks/computed_at"][...].copy()

@@ -9,17 +9,15 @@ uninterrupted run with the same settings.
 from __future__ import annotations
 
 import json
-import os
-import signal
 import sqlite3
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import optuna
 import pytest
+from _procs import sigkill_when
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 
@@ -63,22 +61,7 @@ def test_sigkill_mid_study_then_resume_loses_and_repeats_nothing(tmp_path, cli_a
     db = tmp_path / "runs.db"
     cmd = PAMTUNE + ["tune", *ARGS, "--study", str(db), "--json"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
-    deadline = time.monotonic() + 120
-    try:
-        while _count(db) < 20:
-            if proc.poll() is not None:
-                pytest.fail("pamtune tune finished before it could be killed: "
-                            + proc.stderr.read().decode()[-2000:])
-            if time.monotonic() > deadline:
-                pytest.fail("no 20 evaluations committed within 120 s")
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == -signal.SIGKILL
+    sigkill_when(proc, lambda: _count(db) >= 20, "pamtune tune (20 evaluations)", poll_s=0.05)
     at_kill = _stored(db)
     n_kill = len(at_kill)
     assert 20 <= n_kill < BUDGET, "killed mid-study"
