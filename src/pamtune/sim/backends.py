@@ -166,7 +166,12 @@ def run_numba(P, opts, dt, seeds, out, rec, threads: int | None = None) -> None:
     if n == 0:
         return
     nt = default_threads() if threads is None else max(1, int(threads))
-    width = int(os.environ.get("PAMTUNE_WIDTH", 0)) or _width(n, nt)
+    width = _width(n, nt)
+    forced = os.environ.get("PAMTUNE_WIDTH", "").strip()  # a benchmarking knob
+    if forced:
+        if forced not in ("8", "64"):
+            raise ConfigError("PAMTUNE_WIDTH", forced, "8 or 64 (lanes per block), or unset")
+        width = int(forced)
     sw = _switches(opts)
     dt = float(dt)
     nblocks = -(-n // width)
