@@ -35,6 +35,7 @@ class DemoReport:
     sections: list[str] = field(default_factory=list)
     facts: dict[str, Any] = field(default_factory=dict)
     timings_s: dict[str, float] = field(default_factory=dict)
+    tuned: dict[str, Any] = field(default_factory=dict)  # optimiser name -> TuneResult (step 3)
 
     def to_dict(self) -> dict[str, Any]:
         return {"out_dir": str(self.out_dir), "files": self.files, "facts": self.facts, "timings_s": self.timings_s}
@@ -178,14 +179,14 @@ def step_tuning(p: ParameterSet, rep: DemoReport, budget: int = 150,
         "gains it recommends (by its declared rule) and their IAE. The thesis's SA took 5-12 h per run for Table 3.\n\n"
         + _table(["optimiser", "kp", "ki", "kd", "rule", "IAE [m s]", "wall [s]"], rows)
         + f"\n\n![convergence]({cp.name})\n![responses]({rp.name})\n")
-    rep._tuned = results  # type: ignore[attr-defined]
+    rep.tuned.update(results)
 
 
 def step_map(p: ParameterSet, rep: DemoReport, n_axis: int = 41) -> None:
     """A coarse kp-ki map of the IAE at the first tuned kd, with the tuned gains marked."""
     from ..sweep.maps import coarse_map_figure
 
-    tuned = getattr(rep, "_tuned", {})
+    tuned = rep.tuned
     kd = float(next(iter(tuned.values())).recommended["kd"]) if tuned else 16.0
     mark = {name: (r.recommended["kp"], r.recommended["ki"]) for name, r in tuned.items()}
     fig = coarse_map_figure(p, objective="iae", kp=(0.0, BOUNDS["kp"][1], n_axis), ki=(0.0, BOUNDS["ki"][1], n_axis),
