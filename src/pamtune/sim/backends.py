@@ -169,8 +169,9 @@ def run_numba(P, opts, dt, seeds, out, rec, threads: int | None = None) -> None:
     width = _width(n, nt)
     forced = os.environ.get("PAMTUNE_WIDTH", "").strip()  # a benchmarking knob
     if forced:
-        if forced not in ("8", "64"):
-            raise ConfigError("PAMTUNE_WIDTH", forced, "8 or 64 (lanes per block), or unset")
+        if forced not in {str(w) for w in K.RUN_BLOCK}:
+            raise ConfigError("PAMTUNE_WIDTH", forced,
+                              " or ".join(map(str, K.RUN_BLOCK)) + " (lanes per block), or unset")
         width = int(forced)
     sw = _switches(opts)
     dt = float(dt)

@@ -7,7 +7,8 @@ checks and the online objectives) each update one lane ``i`` of the state matrix
 plain Python over scalars calling the physics of :mod:`pamtune.models` and
 :func:`pamtune.control.pid.pid_update`, so
 
-* the ``numba`` backend compiles :func:`run_block` with all of them inlined, the lane loop
+* the ``numba`` backend compiles the block functions (:data:`RUN_BLOCK`, built by
+  :func:`make_run_block`) with all of them inlined, the lane loop
   innermost so that consecutive independent lanes overlap in the CPU's pipelines;
 * the ``reference`` backend runs exactly the same functions in the Python interpreter;
 * a GPU backend could compile the same lane functions with ``numba.cuda`` (one thread per lane).
@@ -423,9 +424,7 @@ def make_run_block(width):
     return physics(run_block)
 
 
-#: Block widths the kernel is built for: full blocks, and narrow ones for small batches.
-WIDTHS = (8, BLOCK)
 run_block_8 = make_run_block(8)
 run_block_64 = make_run_block(BLOCK)
+#: Block functions by width (lanes): full blocks, and narrow ones for small batches.
 RUN_BLOCK = {8: run_block_8, BLOCK: run_block_64}
-run_block = run_block_64
