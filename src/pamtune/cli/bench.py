@@ -26,7 +26,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = p.add_subparsers(dest="bench_command", metavar="SUBCOMMAND")
     s = sub.add_parser("serve", help="run the control loop and the request server")
     s.add_argument("config", help="TOML config / parameter-set name (its [bench] table sets the limits)")
-    s.add_argument("--driver", required=True, choices=["virtual", "beaglebone"])
+    s.add_argument("--driver", required=True, choices=["virtual", "beaglebone"],
+                   help="virtual (simulated plant) or beaglebone (real valves and sensors)")
     s.add_argument("--host", default="127.0.0.1", help="listen address (non-loopback needs --secret-file)")
     s.add_argument("--port", type=int, default=5555, help="TCP port (0: a free one, printed on stdout)")
     s.add_argument("--secret-file", help="file holding the shared secret (>= 16 bytes)")
@@ -42,8 +43,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                           ("reset", run_reset, "clear a latched fault (after checking the bench)")):
         q = sub.add_parser(name, help=hlp)
         q.add_argument("url", help="tcp://HOST:PORT")
-        q.add_argument("--secret-file")
-        q.add_argument("--timeout", type=float, default=2.0)
+        q.add_argument("--secret-file", help="file holding the server's shared secret")
+        q.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for the reply (default 2)")
         add_json_flag(q)
         q.set_defaults(func=fn)
     p.set_defaults(func=lambda a: (p.print_help(), 0)[1])
