@@ -17,7 +17,8 @@ def register(subparsers) -> None:
                     "only the missing chunks.",
         epilog="example: pamtune sweep thesis-table1 --grid kp=0:1000:1,ki=0:1000:1,kd=1 --objective iae "
                "--out map.zarr")
-    p.add_argument("config", help="parameter-set name or TOML config (its [sweep] table gives defaults)")
+    p.add_argument("config", nargs="?", help="parameter-set name or TOML config (its [sweep] table gives defaults); "
+                                             "not needed with --repair")
     p.add_argument("--grid", help="name=lo:hi:step | name=v | name=v1;v2;... items separated by commas; names: "
                                   "kp, ki, kd, setpoint, supply, initial_y or section.name of a per-instance field")
     p.add_argument("--objective", help="objective name (default iae)")
@@ -38,25 +39,46 @@ def register(subparsers) -> None:
     p.add_argument("--force", action="store_true", help="allow grids above the size limit")
     p.add_argument("--overwrite", action="store_true", help="replace a store holding a different sweep")
     p.add_argument("--max-chunks", type=int, help="compute at most this many chunks, then stop (resumable)")
+    p.add_argument("--repair", action="store_true",
+                   help="resume the sweep recorded in the --out store itself (no CONFIG or --grid needed): chunks "
+                        "whose files are missing, unreadable or altered (checked against the CRC-32 stored with "
+                        "each chunk) are recomputed, and unfinished ones computed. Any resume verifies the store too")
     add_json_flag(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the sweep; print a summary (or JSON)."""
+    from ..errors import ConfigError
     from ..params import load_params
-    from ..sweep.core import run_sweep, settings_from_params
-    params = load_params(args.config)
-    if args.duration is not None:
-        params = params.replace({"scenario.duration_s": args.duration})
+    from ..sweep.core import run_sweep, settings_from_params, settings_from_store
     threads = None
     workers = args.workers
     if args.workers is not None and not args.scheduler:
         threads, workers = args.workers, None
-    s = settings_from_params(params, grid=args.grid, objective=args.objective, metrics=args.metrics, cap=args.cap,
-                             chunk=args.chunk, scheduler=args.scheduler, workers=workers, threads=threads,
-                             backend=args.backend, seed=args.seed, force=args.force,
-                             robust=True if args.robust else None)
+    if args.config is None and args.repair:
+        clash = [f"--{k}" for k in ("grid", "objective", "metrics", "cap", "seed", "duration", "chunk")
+                 if getattr(args, k) is not None] + (["--robust"] if args.robust else []) + \
+            (["--overwrite"] if args.overwrite else [])
+        if clash:
+            raise ConfigError(clash[0], getattr(args, clash[0][2:], True),
+                              "nothing that changes the sweep with --repair and no CONFIG (the store records it)")
+        params, s = settings_from_store(args.out)
+        s.scheduler, s.workers = args.scheduler, workers
+        s.threads = threads if threads is not None else s.threads
+        if args.backend:
+            s.backend = args.backend
+    else:
+        if args.config is None:
+            raise ConfigError("config", None, "a parameter-set name or TOML config (or --repair --out STORE to "
+                                              "resume the sweep a store records)")
+        params = load_params(args.config)
+        if args.duration is not None:
+            params = params.replace({"scenario.duration_s": args.duration})
+        s = settings_from_params(params, grid=args.grid, objective=args.objective, metrics=args.metrics,
+                                 cap=args.cap, chunk=args.chunk, scheduler=args.scheduler, workers=workers,
+                                 threads=threads, backend=args.backend, seed=args.seed, force=args.force,
+                                 robust=True if args.robust else None)
     progress = not args.json and sys.stderr.isatty() or bool(os.environ.get("PAMTUNE_PROGRESS"))
     summ = run_sweep(params, s, args.out, overwrite=args.overwrite, progress=progress, max_chunks=args.max_chunks)
     d = summ.to_dict()
@@ -67,7 +89,8 @@ def run(args: argparse.Namespace) -> int:
         opt = summ.optimum
         print(f"{summ.out}: grid {'x'.join(map(str, summ.shape))} ({', '.join(s.grid.names)}), "
               f"chunks {summ.chunk_shape} -> {summ.chunks_before + summ.chunks_computed}/{summ.n_chunks} done "
-              f"({summ.chunks_computed} computed now{', resumed' if summ.resumed else ''})")
+              f"({summ.chunks_computed} computed now{', resumed' if summ.resumed else ''}"
+              f"{f', {len(summ.repaired)} damaged recomputed' if summ.repaired else ''})")
         print(f"{summ.simulations} simulations in {summ.wall_s:.1f} s ({summ.sims_per_s:.1f} sim/s, {summ.mode})")
         if opt:
             print("grid optimum: " + ", ".join(f"{k}={v:g}" for k, v in opt.items() if k not in ("index",)))

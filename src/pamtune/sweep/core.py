@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 import socket
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
@@ -23,7 +24,7 @@ from ..params import ParameterSet
 from .grid import Grid, parse_grid
 
 __all__ = ["evaluate_chunk", "evaluate_chunk_timed", "sweep_config", "params_from_config",
-           "default_chunk", "run_sweep", "SweepSummary", "SweepSettings", "settings_from_params",
+           "default_chunk", "run_sweep", "SweepSummary", "SweepSettings", "settings_from_params", "settings_from_store",
            "OBJECTIVE_ROWS"]
 
 #: Rows of :func:`evaluate_chunk`'s output before the secondary metrics: the objective, then the
@@ -255,6 +256,39 @@ def settings_from_params(params: ParameterSet, *, grid: str | None = None, objec
     return s
 
 
+def settings_from_store(path: str | os.PathLike) -> tuple[ParameterSet, SweepSettings]:
+    """The parameter set and settings of the sweep recorded in the store at ``path``, so that it
+    can be resumed or repaired without its original command (``pamtune sweep --repair --out PATH``).
+
+    Raises
+    ------
+    ConfigError
+        ``path`` is not a pamtune sweep store, or one too old to record its sweep (then re-run
+        the original command on it).
+    """
+    from pathlib import Path as _P
+
+    from .store import ATTR
+    p = _P(path)
+    try:
+        import zarr
+        meta = dict(zarr.open_group(str(p), mode="r").attrs.get(ATTR, {})) if (p / "zarr.json").is_file() else {}
+    except Exception:
+        meta = {}
+    if not meta:
+        raise ConfigError("--out", str(p), "an existing pamtune sweep store to repair (this path holds none)")
+    cfg = meta.get("sweep_config")
+    if cfg is None:
+        raise ConfigError("--repair", str(p), "a store that records its sweep (this one is older): re-run the "
+                                                "sweep's own command on it, which verifies and repairs it too")
+    params = params_from_config(cfg)
+    grid = parse_grid(meta["grid_spec"], force=True)
+    st = SweepSettings(grid=grid, objective=cfg["objective"], metrics=list(cfg.get("metrics", [])),
+                       cap=cfg.get("cap"), backend=cfg.get("backend"), threads=cfg.get("threads"),
+                       seed=cfg.get("seed"), robust=cfg.get("robust"))
+    return params, st
+
+
 @dataclass
 class SweepSummary:
     """What a call of :func:`run_sweep` did."""
@@ -272,6 +306,7 @@ class SweepSummary:
     workers: int | None
     optimum: dict[str, Any]
     resumed: bool
+    repaired: list[list[int]] = field(default_factory=list)
 
     @property
     def sims_per_s(self) -> float:
@@ -320,7 +355,8 @@ def _make_cluster(cluster: Mapping[str, Any], workers: int | None):
 
 def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwrite: bool = False,
               progress: bool = True, on_chunk: Callable[[tuple[int, ...]], None] | None = None,
-              max_chunks: int | None = None) -> SweepSummary:
+              max_chunks: int | None = None, verify: bool = True,
+              say: Callable[[str], None] | None = None) -> SweepSummary:
     """Run (or resume) a sweep into the Zarr store ``out``.
 
     Parameters
@@ -340,6 +376,12 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
         Called with each chunk index after it was written (tests, monitoring).
     max_chunks : int, optional
         Stop after computing this many chunks (the store stays resumable).
+    verify : bool
+        On resume, read every chunk flagged done back and check it against its stored CRC-32
+        (:meth:`pamtune.sweep.store.SweepStore.verify`); chunks that are missing, unreadable or
+        altered are deleted and computed again, each named through ``say``. One read of the store.
+    say : callable, optional
+        Where messages go (default: one line each on stderr).
 
     Returns
     -------
@@ -347,6 +389,9 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
     """
     from . import store as S
 
+    if say is None:
+        def say(msg: str) -> None:
+            print(msg, file=sys.stderr, flush=True)
     grid = settings.grid
     config = sweep_config(params, settings.objective, metrics=settings.metrics, cap=settings.cap,
                           backend=settings.backend, threads=settings.threads, seed=settings.seed,
@@ -359,6 +404,15 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
         chunk_shape = grid.chunk_shape(int(chunk))
     st = S.SweepStore.open_or_create(out, params, config, grid, chunk_shape, overwrite=overwrite)
     done = st.done()
+    repaired: list[tuple[int, ...]] = []
+    if verify and done.any():
+        problems = st.verify()
+        if problems:
+            for pr in problems:
+                say(f"sweep: {pr}: recomputing it")
+            repaired = st.forget(problems)
+            done = st.done()
+            say(f"sweep: {len(repaired)} damaged chunk(s) of {out} cleared; they are computed again now")
     todo = [(idx, sl) for idx, sl in grid.chunks(chunk_shape) if not done[idx]]
     if max_chunks is not None:
         todo = todo[:max_chunks]
@@ -400,7 +454,8 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
     opt = st.optimum()
     return SweepSummary(out=str(out), shape=grid.shape, chunk_shape=chunk_shape, n_chunks=n_chunks,
                         chunks_before=before, chunks_computed=finished - before, simulations=n_sims, wall_s=wall,
-                        compute_s=compute_s, mode=mode, workers=workers, optimum=opt, resumed=before > 0)
+                        compute_s=compute_s, mode=mode, workers=workers, optimum=opt, resumed=before > 0,
+                        repaired=[list(k) for k in repaired])
 
 
 def _run_dask(config, grid: Grid, todo, settings: SweepSettings, commit) -> int:

@@ -13,7 +13,7 @@ from ..errors import ConfigError, DataError
 from ..params import ParameterSet
 from .store import optimum_of
 
-__all__ = ["SweepMap", "open_map", "coarse_map", "coarse_map_figure", "MapFigure", "read_points_csv",
+__all__ = ["SweepMap", "open_map", "IncompleteMapWarning", "coarse_map", "coarse_map_figure", "MapFigure", "read_points_csv",
            "parse_assignments", "load_study_points"]
 
 
@@ -37,6 +37,8 @@ class SweepMap:
         Secondary metric arrays.
     meta : dict
         The store's metadata when read from one.
+    notes : list of str
+        What :func:`open_map` found incomplete or damaged (empty when complete and intact).
     """
 
     values: np.ndarray
@@ -46,6 +48,7 @@ class SweepMap:
     constants: dict[str, float] = field(default_factory=dict)
     metrics: dict[str, np.ndarray] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
 
     @property
     def axes(self) -> list[str]:
@@ -96,7 +99,7 @@ class SweepMap:
             raise ConfigError("--slice", ",".join(sorted(unknown)), "swept axes: " + ", ".join(self.coords))
         t = tuple(idx)
         return SweepMap(self.values[t], coords, self.objective, None if self.status is None else self.status[t],
-                        consts, {k: v[t] for k, v in self.metrics.items()}, self.meta)
+                        consts, {k: v[t] for k, v in self.metrics.items()}, self.meta, list(self.notes))
 
     def to_dict(self) -> dict[str, Any]:
         return {"objective": self.objective, "axes": self.axes, "shape": list(self.shape),
@@ -275,21 +278,85 @@ def _as_points(pts: Any, x: str, y: str) -> np.ndarray | None:
     return a[:, :2]
 
 
-def open_map(path: str | Path) -> SweepMap:
-    """Read a sweep store written by ``pamtune sweep`` into a :class:`SweepMap`."""
+class IncompleteMapWarning(UserWarning):
+    """A sweep store read by :func:`open_map` has chunks not computed yet (NaN there)."""
+
+
+def open_map(path: str | Path, *, damaged: str = "raise", warn: bool = True) -> SweepMap:
+    """Read a sweep store written by ``pamtune sweep`` into a :class:`SweepMap`.
+
+    Every chunk flagged done is checked as it is read (it exists, decodes, holds no unset point
+    and matches the CRC-32 stored with its flag: :func:`pamtune.sweep.store.verify_store`).
+
+    Parameters
+    ----------
+    path : str or Path
+        The store.
+    damaged : {"raise", "warn"}
+        What to do about a chunk that is flagged done but missing, unreadable or altered: raise a
+        :class:`~pamtune.errors.DataError` naming the chunk, the file and the repair
+        (``pamtune sweep --repair --out PATH``), or warn and show it as a hole (NaN, status -1).
+    warn : bool
+        Issue an :class:`IncompleteMapWarning` when some chunks are not computed yet (a sweep
+        stopped early); the reason is in :attr:`SweepMap.notes` either way.
+
+    Returns
+    -------
+    SweepMap
+        ``notes`` lists what is incomplete or damaged (empty for a complete, intact store).
+    """
+    import warnings
+
     import zarr
-    from .store import ATTR
+    from .store import ATTR, repair_hint, verify_store
+    if damaged not in ("raise", "warn"):
+        raise ConfigError("damaged", damaged, "'raise' or 'warn'")
     p = Path(path)
     if not (p / "zarr.json").is_file():
         raise DataError(f"{p}: not a Zarr store (no zarr.json); write one with `pamtune sweep ... --out {p}`")
-    g = zarr.open_group(str(p), mode="r")
-    meta = dict(g.attrs.get(ATTR, {}))
+    try:
+        g = zarr.open_group(str(p), mode="r")
+        meta = dict(g.attrs.get(ATTR, {}))
+    except Exception as exc:
+        raise DataError(f"{p}: the store's metadata (zarr.json) does not read ({type(exc).__name__}: {exc}); "
+                        "it cannot be repaired in place: compute it again with --overwrite") from None
     if not meta:
         raise DataError(f"{p}: a Zarr group without pamtune sweep metadata (attrs['{ATTR}'])")
-    coords = {a: np.asarray(g[f"coords/{a}"][...]) for a in meta["axes"]}
-    metrics = {m: np.asarray(g[f"metrics/{m}"][...]) for m in meta.get("metrics", [])}
-    return SweepMap(np.asarray(g["cost"][...]), coords, meta["objective"], np.asarray(g["status"][...]),
-                    dict(meta.get("constants", {})), metrics, meta)
+    data: dict[str, np.ndarray] = {}
+    try:
+        problems = verify_store(p, g, meta, data=data)
+        coords = {a: np.asarray(g[f"coords/{a}"][...]) for a in meta["axes"]}
+    except DataError:
+        raise
+    except Exception as exc:
+        raise DataError(f"{p}: does not read as a pamtune sweep store ({type(exc).__name__}: {exc}); "
+                        + repair_hint(p)) from None
+    notes: list[str] = []
+    values, status = data["cost"], data["status"]
+    metrics = {m: data[f"metrics/{m}"] for m in meta.get("metrics", [])}
+    if problems:
+        shown = "; ".join(str(pr) for pr in problems[:3]) + (f"; and {len(problems) - 3} more" if len(problems) > 3
+                                                            else "")
+        msg = f"{p}: {len(problems)} damaged chunk(s): {shown}. {repair_hint(p)}"
+        if damaged == "raise":
+            raise DataError(msg)
+        notes.append(msg + " (shown as holes)")
+        for pr in problems:
+            sl = tuple(slice(i * c, min((i + 1) * c, n)) for i, c, n in
+                       zip(pr.index, meta["chunk_shape"], meta["shape"]))
+            values[sl] = np.nan
+            status[sl] = -1
+            for v in metrics.values():
+                v[sl] = np.nan
+    done = data["done"]
+    if not done.all():
+        left = int((~done).sum())
+        notes.append(f"{p}: {left} of {done.size} chunks not computed yet (NaN on the map); re-run the sweep's "
+                     f"command, or `pamtune sweep --repair --out {p}`, to finish it")
+    if warn:
+        for n in notes:
+            warnings.warn(n, IncompleteMapWarning, stacklevel=2)
+    return SweepMap(values, coords, meta["objective"], status, dict(meta.get("constants", {})), metrics, meta, notes)
 
 
 def coarse_map(params: ParameterSet | str, *, kp: Any = "0:1000:50", ki: Any = "0:1000:50", kd: Any = 1.0,
