@@ -16,7 +16,8 @@ import numpy as np
 
 from ..params import ParameterSet
 from ..sim import kernel as K
-from ..sim.pack import options, pack
+from ..params.spec import KERNEL_INDEX
+from ..sim.pack import derive, options, pack
 
 _advance = None
 
@@ -97,10 +98,15 @@ class VirtualPlant:
         K.lane_init(self.W, R, buf, 0, np.uint64(1))
 
     def vary(self, supply_factor: float = 1.0, friction_factor: float = 1.0) -> None:
-        """Apply run-to-run variation to the parameter rows (relative to the nominal set)."""
-        self.W[K.I_PSUP, 0] = self.P0[K.I_PSUP] * supply_factor
-        self.W[K.I_C, 0] = self.P0[K.I_C] * friction_factor
-        self.W[K.I_CQ, 0] = self.P0[K.I_CQ] * friction_factor
+        """Apply run-to-run variation (relative to the nominal set) to the supply pressure and the
+        friction (the muscle's dashpot and, for the arm, the joint's), through the simulator's one
+        derivation of the kernel rows (:func:`pamtune.sim.pack.derive`); the state is kept."""
+        P = self.W[:K.N_PARAMS, 0].copy()
+        for key, factor in (("supply.gauge_pressure_pa", supply_factor), ("muscle.damping_n_s_per_m", friction_factor),
+                            ("load.joint_damping_n_m_s_per_rad", friction_factor)):
+            P[KERNEL_INDEX[key]] = self.P0[KERNEL_INDEX[key]] * factor
+        derive(P, self.params, initial_state=False)
+        self.W[:K.N_PARAMS, 0] = P
 
     def set_duties(self, fill: float, exhaust: float) -> None:
         """Valve commands from now on."""

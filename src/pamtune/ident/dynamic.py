@@ -76,7 +76,7 @@ import numpy as np
 
 from ..errors import ConfigError, DataError
 from ..params import ParameterSet, load_params
-from ..params.spec import FIELD_BY_KEY, KERNEL_INDEX
+from ..params.spec import FIELD_BY_KEY
 
 __all__ = ["Experiment", "Recording", "load_recording", "parse_recording", "simulate_recording",
            "fit_dynamic", "DynamicFit", "default_bounds", "FITTABLE", "simulate_experiments"]
@@ -353,45 +353,16 @@ def load_recording(path: str | Path, unit: str | None = None) -> Recording:
 # simulation of experiments (batched)
 # ----------------------------------------------------------------------------------------------
 
-def _rederive_load(params: ParameterSet, P: np.ndarray) -> None:
-    """Recompute the kernel's derived load rows from the *per-instance* columns of ``P``.
-
-    ``pamtune.sim.pack.pack`` fills the derived rows (mass, spring, gravity force, ...) from the
-    base parameter set only, so per-instance ``load.*`` (and ``gas.initial_pressure_pa``) inputs
-    would otherwise be ignored by the kernel.
-    """
-    from ..models import gas, geometry
-    from ..sim import kernel as K
-
-    c = lambda key: P[:, KERNEL_INDEX[key]]  # noqa: E731
-    if params["load.type"] == "mass_spring":
-        P[:, K.I_M] = c("load.mass_kg")
-        P[:, K.I_KQ] = c("load.spring_n_per_m")
-        P[:, K.I_G] = c("load.mass_kg") * c("load.gravity_m_per_s2")
-        P[:, K.I_QREF] = c("load.initial_position_m")
-    else:
-        deg = math.pi / 180.0
-        P[:, K.I_M] = c("load.inertia_kg_m2")
-        P[:, K.I_RQ] = c("load.pulley_radius_m")
-        P[:, K.I_KQ] = c("load.spring_n_m_per_rad")
-        P[:, K.I_QS] = c("load.spring_rest_angle_deg") * deg
-        P[:, K.I_CQ] = c("load.joint_damping_n_m_s_per_rad")
-        P[:, K.I_QREF] = c("load.initial_angle_deg") * deg
-    P[:, K.I_Q0] = P[:, K.I_QREF]
-    V0 = geometry.volume(P[:, K.I_L_INIT], P[:, K.I_THREAD], P[:, K.I_TURNS])
-    P[:, K.I_M0] = gas.gas_mass(c("gas.initial_pressure_pa"), V0, P[:, K.I_R], P[:, K.I_T])
-
-
 def simulate_experiments(params: ParameterSet, inputs: Mapping[str, Any], *, initial_y: np.ndarray,
                          duration_s: float, record_every: int, seed: int | None = None,
                          backend: str | None = None, threads: int | None = None,
                          seeds: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Run one batch of closed-loop instances; return ``(trajectories, status)``.
 
-    Like :func:`pamtune.simulate_batch` with ``record=record_every``, but (1) per-instance load
-    fields take effect (see :func:`_rederive_load`) and (2) ``initial_y`` may be NaN for the
-    instances that start from the parameter set's own initial state (vented muscle at its
-    initial length) while the others start at rest at ``initial_y``.
+    Like :func:`pamtune.simulate_batch` with ``record=record_every``; ``initial_y`` may be NaN
+    for the instances that start from the parameter set's own initial state (vented muscle at
+    its initial length) while the others start at rest at ``initial_y`` (both done by
+    :func:`pamtune.sim.pack.pack`, whose one derivation makes every per-instance field count).
 
     Parameters
     ----------
@@ -418,16 +389,10 @@ def simulate_experiments(params: ParameterSet, inputs: Mapping[str, Any], *, ini
     from ..sim import _instance_seeds
     from ..sim import kernel as K
     from ..sim.backends import default_backend, get_backend
-    from ..sim.equilibrium import holding_gas_mass
     from ..sim.pack import options, pack
 
     iy = np.asarray(initial_y, dtype=float)
-    P = pack(params, inputs, n=iy.size)
-    _rederive_load(params, P)
-    for i in np.nonzero(np.isfinite(iy))[0]:
-        q = iy[i] / P[i, K.I_SCALE]
-        P[i, K.I_Q0] = q
-        P[i, K.I_M0] = holding_gas_mass(P[i], float(q))
+    P = pack(params, inputs, n=iy.size, initial_y=iy)
     opts, dt = options(params, record_every=int(record_every), duration_s=duration_s)
     if seeds is None:
         seeds = _instance_seeds(int(params["sensor.seed"] if seed is None else seed), P.shape[0])

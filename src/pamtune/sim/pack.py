@@ -48,6 +48,15 @@ def batch_size(inputs: Mapping[str, Any]) -> int:
     return n
 
 
+#: Per-instance load fields by load type: the kernel reads only those of the configured load, so
+#: an input of another load's field would be ignored and is rejected instead.
+LOAD_FIELDS: dict[str, tuple[str, ...]] = {
+    "mass_spring": ("load.mass_kg", "load.gravity_m_per_s2", "load.spring_n_per_m", "load.initial_position_m"),
+    "arm": ("load.inertia_kg_m2", "load.pulley_radius_m", "load.spring_n_m_per_rad", "load.spring_rest_angle_deg",
+            "load.joint_damping_n_m_s_per_rad", "load.initial_angle_deg"),
+}
+
+
 def pack(params: ParameterSet, inputs: Mapping[str, Any] | None = None, n: int | None = None,
          initial_y: Any = None, cap: Any = np.inf) -> np.ndarray:
     """Build the ``(n, N_PARAMS)`` parameter matrix.
@@ -58,6 +67,8 @@ def pack(params: ParameterSet, inputs: Mapping[str, Any] | None = None, n: int |
         Base values.
     inputs : mapping
         Per-instance overrides (scalars or arrays of length n), keys as in :func:`resolve_key`.
+        Every per-instance field takes effect: the derived rows are computed from each row's own
+        values by :func:`derive`.
     n : int, optional
         Batch size (default: from the inputs).
     cap : float or array
@@ -65,16 +76,27 @@ def pack(params: ParameterSet, inputs: Mapping[str, Any] | None = None, n: int |
     initial_y : float or array, optional
         Start each instance at rest at this output (measurement units) instead of the parameter
         set's initial coordinate; the muscle's initial gas mass is then the one that holds the
-        load there (see :func:`pamtune.sim.equilibrium.holding_gas_mass`).
+        load there (see :func:`pamtune.sim.equilibrium.holding_gas_mass`). A NaN entry keeps that
+        instance's own initial state (vented muscle at its initial length).
+
+    Raises
+    ------
+    ConfigError
+        An input is out of its field's range, belongs to a load the parameter set does not use,
+        or breaks a cross-field constraint of :class:`~pamtune.params.ParameterSet` in some row.
     """
     inputs = dict(inputs or {})
     resolved = {resolve_key(k): v for k, v in inputs.items()}
     if n is None:
         n = batch_size(resolved)
+    load = params["load.type"]
     P = np.empty((n, K.N_PARAMS))
     for f in KERNEL_FIELDS:
         P[:, KERNEL_INDEX[f.key]] = params[f.key]
     for key, v in resolved.items():
+        if key.startswith("load.") and key not in LOAD_FIELDS[load]:
+            raise ConfigError(key, "(per-instance input)",
+                              f"a field of the configured '{load}' load: " + ", ".join(LOAD_FIELDS[load]))
         a = np.asarray(v, dtype=float)
         f = FIELD_BY_KEY[key]
         bad = ~np.isfinite(a) | ((a < f.lo) if f.lo is not None else False) | ((a > f.hi) if f.hi is not None else False)
@@ -82,41 +104,93 @@ def pack(params: ParameterSet, inputs: Mapping[str, Any] | None = None, n: int |
             val = a.flat[int(np.argmax(bad))] if a.ndim else float(a)
             raise ConfigError(key, float(val), f"finite numbers in [{f.lo:g}, {f.hi:g}] {f.unit}")
         P[:, KERNEL_INDEX[key]] = a
-    _derive(params, P)
+    derive(P, params)
     P[:, K.I_CAP] = cap
     if initial_y is not None:
         from .equilibrium import holding_gas_mass
         y = np.broadcast_to(np.asarray(initial_y, dtype=float), (n,))
-        P[:, K.I_Q0] = y / P[:, K.I_SCALE]
-        P[:, K.I_M0] = [holding_gas_mass(P[i], float(P[i, K.I_Q0])) for i in range(n)]
+        for i in np.nonzero(np.isfinite(y))[0]:
+            q = y[i] / P[i, K.I_SCALE]
+            P[i, K.I_Q0] = q
+            P[i, K.I_M0] = holding_gas_mass(P[i], float(q))
     return P
 
 
-def _derive(params: ParameterSet, P: np.ndarray) -> None:
-    """Fill the derived load entries and the initial state."""
+def _column(P: np.ndarray, key: str) -> np.ndarray:
+    return P[:, KERNEL_INDEX[key]]
+
+
+def check_rows(P: np.ndarray) -> None:
+    """The cross-field constraints of :class:`~pamtune.params.ParameterSet`, row by row: the rest
+    and initial lengths below the thread length, the initial length above ``L/sqrt(3)``.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field and the first row's value that breaks a constraint.
+    """
+    L = _column(P, "muscle.thread_length_m")
+    for key in ("muscle.rest_length_m", "muscle.initial_length_m"):
+        bad = ~(_column(P, key) < L)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            raise ConfigError(key, float(_column(P, key)[i]),
+                              f"a length below muscle.thread_length_m = {L[i]:g} m (the braid thread; instance {i})")
+    lz = L / math.sqrt(3.0)
+    l0 = _column(P, "muscle.initial_length_m")
+    bad = ~(l0 > lz)
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        raise ConfigError("muscle.initial_length_m", float(l0[i]),
+                          f"a length above the zero-force length L/sqrt(3) = {lz[i]:.5f} m (instance {i})")
+
+
+def derive(P: np.ndarray, params: ParameterSet, initial_state: bool = True) -> None:
+    """Fill the derived rows of ``P`` (:data:`pamtune.sim.kernel.DERIVED`) from its per-instance
+    columns: the one derivation from per-instance parameters to what the kernel integrates, used
+    by every path (:func:`pack`, the virtual bench, the dynamic fit).
+
+    Parameters
+    ----------
+    P : ndarray
+        ``(n, N_PARAMS)`` (or ``(N_PARAMS,)``) matrix whose kernel-field columns are set; changed
+        in place.
+    params : ParameterSet
+        Only its batch-wide fields are read (``load.type``, ``pwm.start_phase``); every number comes
+        from ``P``'s own row.
+    initial_state : bool
+        Also set the initial coordinate and gas mass (eq. 6.5: the gas mass at the initial length
+        and ``gas.initial_pressure_pa``). False keeps them (a state already placed elsewhere).
+    """
+    if P.ndim == 1:
+        derive(P[None, :], params, initial_state)  # a view: fills P
+        return
+    check_rows(P)
+    c = lambda key: _column(P, key)  # noqa: E731
     if params["load.type"] == "mass_spring":
-        P[:, K.I_M] = params["load.mass_kg"]
+        P[:, K.I_M] = c("load.mass_kg")
         P[:, K.I_RQ] = 1.0
-        P[:, K.I_KQ] = params["load.spring_n_per_m"]
+        P[:, K.I_KQ] = c("load.spring_n_per_m")
         P[:, K.I_QS] = 0.0
         P[:, K.I_CQ] = 0.0
-        P[:, K.I_G] = params["load.mass_kg"] * params["load.gravity_m_per_s2"]
-        P[:, K.I_QREF] = params["load.initial_position_m"]
+        P[:, K.I_G] = c("load.mass_kg") * c("load.gravity_m_per_s2")
+        P[:, K.I_QREF] = c("load.initial_position_m")
         P[:, K.I_SCALE] = 1.0
     else:
         deg = math.pi / 180.0
-        P[:, K.I_M] = params["load.inertia_kg_m2"]
-        P[:, K.I_RQ] = params["load.pulley_radius_m"]
-        P[:, K.I_KQ] = params["load.spring_n_m_per_rad"]
-        P[:, K.I_QS] = params["load.spring_rest_angle_deg"] * deg
-        P[:, K.I_CQ] = params["load.joint_damping_n_m_s_per_rad"]
+        P[:, K.I_M] = c("load.inertia_kg_m2")
+        P[:, K.I_RQ] = c("load.pulley_radius_m")
+        P[:, K.I_KQ] = c("load.spring_n_m_per_rad")
+        P[:, K.I_QS] = c("load.spring_rest_angle_deg") * deg
+        P[:, K.I_CQ] = c("load.joint_damping_n_m_s_per_rad")
         P[:, K.I_G] = 0.0
-        P[:, K.I_QREF] = params["load.initial_angle_deg"] * deg
+        P[:, K.I_QREF] = c("load.initial_angle_deg") * deg
         P[:, K.I_SCALE] = 1.0 / deg
-    P[:, K.I_Q0] = P[:, K.I_QREF]
-    # eq. 6.5: initial gas mass at the initial length and pressure
-    V0 = geometry.volume(P[:, K.I_L_INIT], P[:, K.I_THREAD], P[:, K.I_TURNS])
-    P[:, K.I_M0] = gas.gas_mass(params["gas.initial_pressure_pa"], V0, P[:, K.I_R], P[:, K.I_T])
+    if initial_state:
+        P[:, K.I_Q0] = P[:, K.I_QREF]
+        # eq. 6.5: initial gas mass at the initial length and pressure
+        V0 = geometry.volume(P[:, K.I_L_INIT], P[:, K.I_THREAD], P[:, K.I_TURNS])
+        P[:, K.I_M0] = gas.gas_mass(c("gas.initial_pressure_pa"), V0, P[:, K.I_R], P[:, K.I_T])
 
 
 def options(params: ParameterSet, *, record_every: int = 0, stop_on_cross: bool = False,
