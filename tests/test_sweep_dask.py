@@ -52,6 +52,31 @@ def test_local_cluster_gives_the_in_process_array(p, cluster, tmp_path):
     assert os.getpid() not in worker_pids and len(worker_pids) == 2
 
 
+def test_scheduler_connection_is_announced(p, cluster, tmp_path):
+    """Issue 10 item 17: say what a Dask sweep is waiting for."""
+    said: list[str] = []
+    run_sweep(p, SweepSettings(parse_grid("kp=0:1000:500,ki=0;400,kd=1"), scheduler=cluster.scheduler_address),
+              str(tmp_path / "a.zarr"), progress=False, say=said.append)
+    assert any(f"connecting to the Dask scheduler at {cluster.scheduler_address}" in t for t in said)
+    assert any("on 2 Dask worker(s)" in t for t in said)
+
+
+def test_closed_scheduler_port_fails_at_once(p, tmp_path):
+    """Issue 10 item 17: connection refused is one clear line, not a 20-second retry loop, and no store
+    is left behind (before: 'Timed out trying to connect ... after 20 s')."""
+    import socket
+    with socket.socket() as s:        # a port nothing listens on any more
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "never.zarr"
+    r = subprocess.run([sys.executable, "-m", "pamtune", "sweep", "thesis-table1", "--grid", "kp=0:1000:500,kd=1",
+                        "--out", str(out), "--scheduler", f"tcp://127.0.0.1:{port}"],
+                       capture_output=True, text=True, timeout=240)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert f"connection refused at 127.0.0.1:{port}" in r.stderr and "dask scheduler" in r.stderr
+    assert not out.exists()
+
+
 def test_dask_resume_after_partial_run(p, cluster, tmp_path):
     g = parse_grid("kp=0:900:300,ki=0:500:100,kd=1")       # 4 x 6, chunks of 1 x 6
     out = str(tmp_path / "m.zarr")

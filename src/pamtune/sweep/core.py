@@ -24,7 +24,7 @@ from ..params import ParameterSet
 from .grid import Grid, parse_grid
 
 __all__ = ["evaluate_chunk", "evaluate_chunk_timed", "sweep_config", "params_from_config",
-           "default_chunk", "run_sweep", "SweepSummary", "SweepSettings", "settings_from_params", "settings_from_store",
+           "default_chunk", "run_sweep", "probe_scheduler", "SweepSummary", "SweepSettings", "settings_from_params", "settings_from_store",
            "OBJECTIVE_ROWS"]
 
 #: Rows of :func:`evaluate_chunk`'s output before the secondary metrics: the objective, then the
@@ -396,6 +396,8 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
     config = sweep_config(params, settings.objective, metrics=settings.metrics, cap=settings.cap,
                           backend=settings.backend, threads=settings.threads, seed=settings.seed,
                           robust=settings.robust)
+    if isinstance(settings.scheduler, str) and settings.scheduler != "local":
+        probe_scheduler(settings.scheduler)   # fail fast, before a store is created
     existing = S.existing_chunk_shape(out)
     if settings.chunk is None and existing is not None and not overwrite and len(existing) == len(grid.shape):
         chunk_shape = existing
@@ -442,7 +444,7 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
     try:
         if settings.scheduler or settings.cluster:
             mode = "dask"
-            workers = _run_dask(config, grid, todo, settings, commit)
+            workers = _run_dask(config, grid, todo, settings, commit, say)
         else:
             for idx, sl in todo:
                 data, info = evaluate_chunk_timed(config, grid.chunk_spec(idx, sl))
@@ -458,7 +460,61 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
                         repaired=[list(k) for k in repaired])
 
 
-def _run_dask(config, grid: Grid, todo, settings: SweepSettings, commit) -> int:
+#: How long to wait for a TCP connection to a scheduler before saying it does not answer [s].
+PROBE_TIMEOUT_S = 5.0
+#: How long the Dask client may take to handshake with a scheduler that accepted the connection [s].
+CONNECT_TIMEOUT_S = 20.0
+
+
+def probe_scheduler(addr: str, timeout: float = PROBE_TIMEOUT_S) -> None:
+    """Check that something listens at a Dask scheduler address, in at most ``timeout`` seconds.
+
+    ``tcp://`` and ``tls://`` addresses (port 8786 when none is given) are opened and closed with a
+    plain socket: "connection refused" fails at once instead of after the Dask client's
+    20-second retry loop. Other schemes (``inproc://``, ``ucx://``, ...) are left to Dask.
+
+    Raises
+    ------
+    ConfigError
+        Naming the address and what happened (refused, no answer, unknown host, malformed).
+    """
+    if not isinstance(addr, str) or "://" not in addr:
+        raise ConfigError("--scheduler", addr, "a Dask scheduler address such as tcp://HOST:8786, or 'local'")
+    scheme, rest = addr.split("://", 1)
+    if scheme not in ("tcp", "tls"):
+        return
+    hostport = rest.split("/", 1)[0]
+    if hostport.startswith("["):                         # [IPv6]:port
+        host, _, port_s = hostport[1:].partition("]")
+        port_s = port_s.lstrip(":")
+    else:
+        host, _, port_s = hostport.rpartition(":") if ":" in hostport else (hostport, "", "")
+    try:
+        port = int(port_s) if port_s else 8786
+        if not 0 < port < 65536:
+            raise ValueError
+    except ValueError:
+        raise ConfigError("--scheduler", addr, "tcp://HOST:PORT with a port in 1..65535") from None
+    if not host:
+        raise ConfigError("--scheduler", addr, "tcp://HOST:PORT with a host name or address")
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            pass
+    except ConnectionRefusedError:
+        raise ConfigError("--scheduler", addr, f"a running Dask scheduler: connection refused at {host}:{port} "
+                                               f"(nothing listens there; start one with `dask scheduler --port "
+                                               f"{port}`, or use --scheduler local)") from None
+    except socket.gaierror as exc:
+        raise ConfigError("--scheduler", addr, f"a known host name ({host}: {exc.strerror})") from None
+    except (socket.timeout, TimeoutError):
+        raise ConfigError("--scheduler", addr, f"a reachable Dask scheduler: no answer from {host}:{port} in "
+                                               f"{timeout:g} s (wrong host, or a firewall?)") from None
+    except OSError as exc:
+        raise ConfigError("--scheduler", addr, f"a reachable Dask scheduler ({host}:{port}: "
+                                               f"{exc.strerror or exc})") from None
+
+
+def _run_dask(config, grid: Grid, todo, settings: SweepSettings, commit, say: Callable[[str], None]) -> int:
     try:
         from distributed import Client, as_completed
     except ImportError:  # pragma: no cover - distributed is a dependency
@@ -468,21 +524,44 @@ def _run_dask(config, grid: Grid, todo, settings: SweepSettings, commit) -> int:
     addr = settings.scheduler
     if addr == "local" or (addr is None and settings.cluster is not None):
         spec = {"kind": "local"} if addr == "local" else settings.cluster
+        kind = str(spec.get("kind", "")).lower()
+        if kind == "local":
+            n = int(spec.get("jobs") or settings.workers or os.cpu_count() or 1)
+            say(f"sweep: starting a Dask LocalCluster of {n} worker process(es) (a few seconds)")
         cluster, jobs = _make_cluster(spec, settings.workers)
         own_cluster = True
-        if jobs and spec.get("kind") != "local":
+        if jobs and kind != "local":
             cluster.scale(jobs=jobs)
+            say(f"sweep: submitted {jobs} {kind.upper()} job(s); chunks start as soon as the batch system "
+                "starts a worker (queue time)")
         client = Client(cluster)
     else:
-        if not isinstance(addr, str) or "://" not in addr:
-            raise ConfigError("--scheduler", addr, "a Dask scheduler address such as tcp://HOST:8786, or 'local'")
+        probe_scheduler(addr)
+        say(f"sweep: connecting to the Dask scheduler at {addr} (up to {CONNECT_TIMEOUT_S:g} s)")
         try:
-            client = Client(addr, timeout="20s")
-        except OSError as exc:
+            client = Client(addr, timeout=f"{CONNECT_TIMEOUT_S:g}s")
+        except (OSError, TimeoutError) as exc:
             raise ConfigError("--scheduler", addr, f"a reachable Dask scheduler ({exc})") from None
+        except Exception as exc:   # something answered, but not a Dask scheduler (garbage handshake)
+            raise ConfigError("--scheduler", addr, "the address of a Dask scheduler: something answers there but "
+                                                   f"the Dask handshake failed ({type(exc).__name__}: "
+                                                   f"{str(exc)[:120]})") from None
     try:
-        n_workers = len(client.scheduler_info(n_workers=-1)["workers"]) if _has_n_workers_kw(client) else \
-            len(client.scheduler_info()["workers"])
+        def count() -> int:
+            info = client.scheduler_info(n_workers=-1) if _has_n_workers_kw(client) else client.scheduler_info()
+            return len(info["workers"])
+        n_workers = count()
+        if n_workers == 0:
+            say(f"sweep: the scheduler has no workers yet; waiting for the first (start one with "
+                f"`dask worker {client.scheduler.address}`; Ctrl-C stops, the store stays resumable)")
+            while True:
+                try:
+                    client.wait_for_workers(1, timeout=30)
+                    break
+                except (TimeoutError, OSError):
+                    say("sweep: still no worker after another 30 s; waiting")
+            n_workers = count()
+        say(f"sweep: {len(todo)} chunk(s) on {n_workers} Dask worker(s)")
         futs = {}
         for idx, sl in todo:
             f = client.submit(evaluate_chunk_timed, config, grid.chunk_spec(idx, sl), pure=False, retries=2,
