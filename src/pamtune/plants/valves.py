@@ -1,0 +1,163 @@
+"""The thesis's rig on the harness: one muscle, an on/off fill/exhaust valve pair driven by PWM, a
+1-DoF load (mass-spring of Table 1, or the arm of ``thesis-arm``).
+
+Plant ``pam-valves``; parameter sets ``thesis-table1`` and ``thesis-arm``. It is the same model as
+the classic kernel (:mod:`pamtune.sim.kernel`), composed from the same :mod:`pamtune.models`
+functions, and its per-instance packing *is* the classic :func:`pamtune.sim.pack.pack` (the one
+place the load constants, the initial gas mass and the ``initial_y`` equilibrium are derived), so
+the two agree to rounding (tested to 1e-9 relative against the classic reference backend).
+
+Actuation (:func:`actuate`): the PID output ``u > 0`` is the fill valve's PWM duty, ``u < 0`` the
+exhaust valve's; each valve's PWM capacitor advances with its toggle located inside the step
+(:func:`pamtune.models.pwm.pwm_step`), and each valve's opening follows the PWM output with the
+exact first-order lag of :func:`pamtune.models.pwm.valve_opening_step`; ``rhs`` sees the openings'
+step means.
+"""
+from __future__ import annotations
+
+import inspect
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..models._jit import physics_inline
+from ..models.gas import pressure
+from ..models.geometry import volume
+from ..models.loads import acceleration, muscle_length
+from ..models.muscle import tension
+from ..models.pwm import pwm_step, valve_filter, valve_opening_step
+from ..models.valves import LAWS, flow
+from ..params.spec import FIELDS, KERNEL_FIELDS, KERNEL_INDEX
+from .protocol import Plant, ident
+
+#: Names of the classic kernel's derived columns (pamtune.sim.kernel.DERIVED) on the harness.
+DERIVED_NAMES = ["load_M", "load_r", "load_k", "load_q_s", "load_c_q", "load_g", "load_q_ref", "load_scale",
+                 "q0", "m0"]
+
+
+#: pwm_step takes the start phase (pwm.start_phase, issue 10)
+_PWM_PHASE = "on_idle" in inspect.signature(pwm_step).parameters
+START_PHASES = {"on": 1, "off": 0}
+
+
+@physics_inline
+def _actuate_phase(u, pwm_q_fill, pwm_on_fill, pwm_q_exh, pwm_on_exh, a_fill, a_exh, pwm_frequency_hz, valve_k,
+                   valve_kbar, pwm_start_phase, dt):
+    """PWM of both valves and their openings over one step (see the module docstring)."""
+    duty_f = u if u > 0.0 else 0.0
+    duty_e = -u if u < 0.0 else 0.0
+    on_idle = 1.0 * pwm_start_phase
+    qf, onf, mean_f = pwm_step(pwm_q_fill, pwm_on_fill, duty_f, pwm_frequency_hz, dt, on_idle)
+    qe, one, mean_e = pwm_step(pwm_q_exh, pwm_on_exh, duty_e, pwm_frequency_hz, dt, on_idle)
+    af_end, af = valve_opening_step(a_fill, mean_f, valve_k, valve_kbar)
+    ae_end, ae = valve_opening_step(a_exh, mean_e, valve_k, valve_kbar)
+    return qf, onf, qe, one, af_end, ae_end, af, ae
+
+
+@physics_inline
+def _actuate_classic(u, pwm_q_fill, pwm_on_fill, pwm_q_exh, pwm_on_exh, a_fill, a_exh, pwm_frequency_hz, valve_k,
+                     valve_kbar, dt):
+    """PWM of both valves and their openings over one step (see the module docstring)."""
+    duty_f = u if u > 0.0 else 0.0
+    duty_e = -u if u < 0.0 else 0.0
+    qf, onf, mean_f = pwm_step(pwm_q_fill, pwm_on_fill, duty_f, pwm_frequency_hz, dt)
+    qe, one, mean_e = pwm_step(pwm_q_exh, pwm_on_exh, duty_e, pwm_frequency_hz, dt)
+    af_end, af = valve_opening_step(a_fill, mean_f, valve_k, valve_kbar)
+    ae_end, ae = valve_opening_step(a_exh, mean_e, valve_k, valve_kbar)
+    return qf, onf, qe, one, af_end, ae_end, af, ae
+
+
+actuate = _actuate_phase if _PWM_PHASE else _actuate_classic
+
+
+@physics_inline
+def rhs(q, qd, m, fill_opening, exhaust_opening, muscle_thread_length_m, muscle_turns, muscle_initial_length_m,
+        muscle_rest_length_m, muscle_braid_stiffness_n_per_m, muscle_damping_n_s_per_m, gas_gas_constant_j_per_kg_k,
+        gas_temperature_k, gas_atmospheric_pressure_pa, supply_gauge_pressure_pa, valve_sonic_conductance_m3_per_s_pa,
+        valve_critical_pressure_ratio, valve_empirical_m_max_kg_per_s, valve_empirical_s, valve_empirical_f,
+        load_M, load_r, load_k, load_q_s, load_c_q, load_g, load_q_ref, valve_law):
+    """(dq, dq', dm, tension [N], gauge pressure [Pa]) of the muscle, chamber, valves and load."""
+    L = muscle_thread_length_m
+    n = muscle_turns
+    l = muscle_length(q, muscle_initial_length_m, load_r, load_q_ref)
+    V = volume(l, L, n)
+    T = gas_temperature_k
+    P = pressure(m, V, gas_gas_constant_j_per_kg_k, T)
+    patm = gas_atmospheric_pressure_pa
+    Tn = tension(P - patm, l, -load_r * qd, L, n, muscle_rest_length_m, muscle_braid_stiffness_n_per_m,
+                 muscle_damping_n_s_per_m)
+    qdd = acceleration(Tn, q, qd, load_M, load_r, load_k, load_q_s, load_c_q, load_g)
+    psup = supply_gauge_pressure_pa
+    dp_ref = max(psup, 1.0)  # eq 6.6 reference difference (guarded for a zero supply)
+    C = valve_sonic_conductance_m3_per_s_pa
+    b = valve_critical_pressure_ratio
+    mdot_in = flow(valve_law, patm + psup, P, C, b, T, valve_empirical_m_max_kg_per_s, valve_empirical_s,
+                   valve_empirical_f, dp_ref)
+    mdot_out = flow(valve_law, P, patm, C, b, T, valve_empirical_m_max_kg_per_s, valve_empirical_s,
+                    valve_empirical_f, dp_ref)
+    return qd, qdd, fill_opening * mdot_in - exhaust_opening * mdot_out, Tn, P - patm
+
+
+@physics_inline
+def measure(q, load_scale):
+    """The controlled output: mass height [m] or arm angle [deg]."""
+    return q * load_scale
+
+
+@physics_inline
+def valid(q, m, muscle_thread_length_m, muscle_initial_length_m, load_r, load_q_ref):
+    """Muscle length inside (1e-3 L, L) and a positive gas mass."""
+    L = muscle_thread_length_m
+    l = muscle_length(q, muscle_initial_length_m, load_r, load_q_ref)
+    return (l > 1e-3 * L) & (l < L) & (m > 0.0)
+
+
+def pack(params: Mapping[str, Any], inputs: Mapping[str, Any] | None, n: int | None, dt: float,
+         initial_y: Any = None) -> tuple[dict[str, Any], int]:
+    """Per-instance values from :func:`pamtune.sim.pack.pack` (the classic kernel's packing)."""
+    from ..sim import kernel as K
+    from ..sim.pack import pack as classic_pack
+
+    P = classic_pack(params, inputs, n=n, initial_y=initial_y)
+    n = P.shape[0]
+    vals: dict[str, Any] = {ident(f.key): P[:, KERNEL_INDEX[f.key]] for f in KERNEL_FIELDS}
+    for f in FIELDS:
+        if not f.kernel:
+            vals[ident(f.key)] = params[f.key]
+    for j, name in enumerate(DERIVED_NAMES):
+        vals[name] = P[:, K.N_PARAMS - len(K.DERIVED) + j]
+    tau = P[:, KERNEL_INDEX["valve.switching_time_s"]]
+    k = np.empty(n)
+    kbar = np.empty(n)
+    for t in np.unique(tau):  # usually one value: the model's own function, not a copy of it
+        sel = tau == t
+        k[sel], kbar[sel] = valve_filter(float(t), dt)
+    vals["valve_k"] = k
+    vals["valve_kbar"] = kbar
+    vals["init_q"] = vals["q0"]
+    vals["init_m"] = vals["m0"]
+    for s in ("qd", "pwm_q_fill", "pwm_on_fill", "pwm_q_exh", "pwm_on_exh", "a_fill", "a_exh"):
+        vals["init_" + s] = np.zeros(n)
+    if _PWM_PHASE:   # the capacitors wait, empty, in the start phase
+        on0 = float(START_PHASES[params["pwm.start_phase"]])
+        vals["init_pwm_on_fill"] = np.full(n, on0)
+        vals["init_pwm_on_exh"] = np.full(n, on0)
+    return vals, n
+
+
+PLANT = Plant(
+    name="pam-valves",
+    description="one muscle on an on/off fill/exhaust valve pair with PWM, 1-DoF load (thesis Table 1 / arm)",
+    fields=tuple(FIELDS),
+    states=("q", "qd", "m"),
+    kinematics={"q": "qd"},
+    memory=("pwm_q_fill", "pwm_on_fill", "pwm_q_exh", "pwm_on_exh", "a_fill", "a_exh"),
+    inputs=("fill_opening", "exhaust_opening"),
+    outputs=("tension_n", "pressure_gauge_pa"),
+    derived=tuple(DERIVED_NAMES) + ("valve_k", "valve_kbar"),
+    rhs=rhs, actuate=actuate, measure=measure, valid=valid,
+    switches={"valve.law": LAWS, **({"pwm.start_phase": START_PHASES} if _PWM_PHASE else {})},
+    peak=("pressure_gauge_pa", "max_pressure_pa"),
+    unit="m or deg",
+    pack=pack,
+)

@@ -1,0 +1,722 @@
+"""The compiled harness: one closed-loop simulator for every plant of :mod:`pamtune.plants`.
+
+A plant (:class:`pamtune.plants.protocol.Plant`) declares its fields, states, actuation and
+right-hand side; the harness supplies everything else, compiled once per plant and configuration:
+
+* the scenario (a set-point step at ``scenario.step_time_s``, the duration, the step size);
+* the sensor: dead time (``sensor.delay_s``, in controller samples), Gaussian noise (one
+  splitmix64 stream per instance, a function of the seed and the instance only) and quantisation;
+* the controller: :func:`pamtune.control.pid.pid_update` at ``controller.rate_hz`` (every step by
+  default), with the plant's optional command dead times;
+* the integrator: semi-implicit Euler (positions advance with the new velocities of the plant's
+  ``kinematics``) or classical RK4, generic over the plant's state vector;
+* health (non-finite state -> status 3, outside the plant's ``valid`` domain -> status 4), the
+  online metrics of :data:`pamtune.sim.kernel.OUT_FIELDS` (IAE/ITAE/ISE, t10/t90/t98, overshoot,
+  settling, peak, early stops), and recording.
+
+How it is compiled
+------------------
+The harness *generates* the source of one block function per (plant, block width, method,
+switches, controller options) with every row of its work matrix a literal constant, binds the
+plant's functions into it by their argument names, writes it to a file named by a digest of
+everything compiled (the generated text, the plant's source files, :mod:`pamtune.models`,
+:mod:`pamtune.control.pid`, this file, numba's version) and compiles it with numba's on-disk
+cache. So the cache key covers everything compiled, and variants are compiled on demand: a switch
+that is never used costs nothing, and one configuration costs one compile.
+
+Each step of a block is three lane loops (controller | actuation + plant | health + metrics),
+written without early exits or short-circuit conditions (bitwise ``&`` on booleans, selects
+between values already loaded), over a work matrix ``W`` of shape ``(rows, WIDTH)`` whose rows
+are compile-time constants: LLVM can then prove that its rows do not overlap and vectorise the
+lane loops (AVX2: 4 lanes, AVX-512: 8 lanes per instruction). ``WIDTH`` is chosen so that the rows
+the loops touch fit in 24 KiB of the 32 KiB L1 data cache. See docs/plants.md.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import math
+import os
+import sys
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from ..errors import ConfigError
+from . import kernel as _K
+from .kernel import splitmix
+
+
+def _pid_is_new() -> bool:
+    import inspect
+
+    from ..control.pid import pid_update
+    return "ep" in inspect.signature(pid_update).parameters
+
+
+#: pid_update with set-point weighting and a derivative filter (the issue-10 signature)
+_PID_NEW = _pid_is_new()
+
+#: Metric columns of ``out`` (the classic kernel's, so objectives and reports read both alike).
+OUT_FIELDS = list(_K.OUT_FIELDS)
+STATUS_NAMES = dict(_K.STATUS_NAMES)
+STATUS_NAMES[4] = "state left the plant's valid domain"
+#: Signals every recording starts with; then the plant's states, memory and outputs.
+BASE_SIGNALS = ["t", "setpoint", "y_measured", "y", "u"]
+
+OPT_NAMES = ["n_steps", "ctrl_every", "nbuf", "rec_every", "n_rec", "stop_cross", "cap_metric", "ncbuf"]
+_FASTMATH = {"contract", "arcp", "nsz", "afn", "reassoc"}
+#: Bytes of the L1 data cache the rows touched per step may use (of 32 KiB).
+L1_BUDGET = 24 * 1024
+WIDTHS = (8, 16, 32, 64)
+_METRIC_ROWS = ["u", "integ", "dprev", "eprev", "yprev", "ymeas", "iae", "itae", "ise", "t98", "t10", "t90", "tlast",
+                "tset", "os", "peak", "tpeak", "pmax", "status", "active", "tend", "y0", "step", "dir"]
+
+
+# ---------------------------------------------------------------------------------------------------
+# packing
+@dataclass
+class Packed:
+    """Per-instance columns of a batch: ``P[:, j]`` is lane quantity ``names[j]``."""
+
+    names: list[str]
+    P: np.ndarray
+    values: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return self.P.shape[0]
+
+    def col(self, name: str) -> np.ndarray:
+        return self.P[:, self.names.index(name)]
+
+
+def batch_size(inputs: Mapping[str, Any]) -> int:
+    n = 1
+    for key, v in inputs.items():
+        a = np.asarray(v, dtype=float)
+        if a.ndim > 1:
+            raise ConfigError(key, f"array of shape {a.shape}", "a scalar or a 1-D array")
+        if a.ndim == 1 and a.size != 1:
+            if n not in (1, a.size):
+                raise ConfigError(key, f"array of length {a.size}", f"length {n}, matching the other inputs, or a scalar")
+            n = a.size
+    return n
+
+
+def lane_values(plant, params: Mapping[str, Any], inputs: Mapping[str, Any] | None, n: int | None,
+                dt: float) -> tuple[dict[str, Any], int]:
+    """Per-instance values by identifier (fields, overrides, then ``derive`` and ``initial``).
+
+    Every per-instance field is an array of length ``n`` (overrides validated against the field's
+    bounds); batch-wide fields are scalars or text. ``derive`` is the only place derived
+    quantities are computed.
+    """
+    from ..plants.protocol import ident
+
+    resolved = {plant.resolve(k): v for k, v in (inputs or {}).items()}
+    if n is None:
+        n = batch_size(resolved)
+    fk = plant.field_by_key
+    vals: dict[str, Any] = {}
+    for f in plant.fields:
+        if f in plant.lane_fields:
+            vals[ident(f.key)] = np.full(n, float(params[f.key]))
+        else:
+            vals[ident(f.key)] = params[f.key]
+    for key, v in resolved.items():
+        a = np.asarray(v, dtype=float)
+        f = fk[key]
+        bad = ~np.isfinite(a) | ((a < f.lo) if f.lo is not None else False) | ((a > f.hi) if f.hi is not None else False)
+        if np.any(bad):
+            val = a.flat[int(np.argmax(bad))] if a.ndim else float(a)
+            raise ConfigError(key, float(val), f"finite numbers in [{f.lo:g}, {f.hi:g}] {f.unit}")
+        vals[ident(key)] = np.array(np.broadcast_to(a, (n,)), dtype=float)
+    if plant.derive is not None:
+        der = plant.derive(vals, dt)
+        missing = set(plant.derived) - set(der)
+        if missing:
+            raise ConfigError(f"plant {plant.name}.derive", sorted(missing), "every declared derived name")
+        vals.update({k: np.broadcast_to(np.asarray(v, dtype=float), (n,)) for k, v in der.items()})
+    init = plant.initial(vals) if plant.initial is not None else {}
+    for s in (*plant.states, *plant.memory):
+        vals["init_" + s] = np.broadcast_to(np.asarray(init.get(s, 0.0), dtype=float), (n,))
+    return vals, n
+
+
+# ---------------------------------------------------------------------------------------------------
+# code generation
+class _Gen:
+    """Builds the source of one block function (see :func:`generate`)."""
+
+    def __init__(self, plant, width: int, method: str, switches: Mapping[str, int], aw: bool, dmeas: bool,
+                 corr: int):
+        from ..plants.protocol import HARNESS_LANE, ident
+
+        self.plant, self.width, self.method = plant, width, method
+        self.switches = dict(switches)
+        self.aw, self.dmeas, self.corr = aw, dmeas, corr
+        args = plant.function_args()
+        self.args = args
+        lane_ids = {ident(f.key) for f in plant.lane_fields} | set(plant.derived)
+        special = {"u", "dt", "t"} | set(self.switches) | {f"u_delayed_{j}" for j in range(len(plant.command_delays))}
+        known = set(plant.states) | set(plant.memory) | set(plant.inputs) | set(plant.outputs)
+        used: list[str] = []
+        for fn, names in args.items():
+            for a in names:
+                if a in lane_ids:
+                    if a not in used:
+                        used.append(a)
+                elif a not in special and a not in known:
+                    raise ConfigError(f"plant {plant.name}.{fn}", a,
+                                      "an argument naming a state, memory, input, output, per-instance field "
+                                      "(section_name), derived quantity, switch, u, dt, t or u_delayed_J")
+        self.harness = {k: ident(v) for k, v in HARNESS_LANE.items()}
+        params = list(dict.fromkeys([*self.harness.values(), "cap",
+                                     *[f"udelay_{j}" for j in range(len(plant.command_delays))], *used]))
+        self.params = params
+        rows: dict[str, int] = {}
+        for p in params:
+            rows["p:" + p] = len(rows)
+        for s in plant.states:
+            rows["x:" + s] = len(rows)
+        for s in plant.memory:
+            rows["m:" + s] = len(rows)
+        for s in plant.outputs:
+            rows["o:" + s] = len(rows)   # this step's value (from the start of the step)
+            rows["h:" + s] = len(rows)   # the value kept for recording (frozen when stopped)
+        for s in _METRIC_ROWS:
+            rows["s:" + s] = len(rows)
+        for j in range(len(plant.command_delays)):
+            rows[f"s:ud{j}"] = len(rows)
+        self.rows = rows
+        self.lines: list[str] = []
+
+    def r(self, key: str) -> int:
+        return self.rows[key]
+
+    def emit(self, s: str, ind: int) -> None:
+        self.lines.append("    " * ind + s)
+
+    def bind(self, fn: str, env: Mapping[str, str]) -> str:
+        """Argument list of plant function ``fn`` from ``env`` (name -> expression)."""
+        out = []
+        for a in self.args[fn]:
+            if a in env:
+                out.append(env[a])
+            elif a in self.switches:
+                out.append(str(int(self.switches[a])))
+            elif ("p:" + a) in self.rows:
+                out.append(f"W[{self.r('p:' + a)}, i]")
+            elif a == "dt":
+                out.append("dt")
+            elif a == "t":
+                out.append("t")
+            elif a.startswith("u_delayed_"):
+                out.append(f"W[{self.r('s:ud' + a[len('u_delayed_'):])}, i]")
+            else:
+                raise ConfigError(f"plant {self.plant.name}.{fn}", a, "an argument available to this function")
+        return ", ".join(out)
+
+    def state_env(self) -> dict[str, str]:
+        env = {s: f"W[{self.r('x:' + s)}, i]" for s in self.plant.states}
+        env.update({s: f"W[{self.r('m:' + s)}, i]" for s in self.plant.memory})
+        env.update({s: f"W[{self.r('h:' + s)}, i]" for s in self.plant.outputs})
+        env["u"] = f"W[{self.r('s:u')}, i]"
+        return env
+
+    def source(self) -> str:
+        p, W = self.plant, self.width
+        R = self.r
+        H = {k: R("p:" + v) for k, v in self.harness.items()}
+        nd = len(p.command_delays)
+        e = self.emit
+        e("def run(P, opts, dt, seeds, out, rec):", 0)
+        e(f'"""Generated by pamtune.sim.harness for plant {p.name!r}: width {W}, method {self.method}."""', 1)
+        e("n = P.shape[0]", 1)
+        e("n_steps = opts[0]; ctrl_every = opts[1]; nbuf = opts[2]; rec_every = opts[3]; n_rec = opts[4]", 1)
+        e("stop_cross = opts[5] != 0; cap_metric = opts[6]; ncbuf = opts[7]", 1)
+        e("Ts = ctrl_every * dt", 1)
+        e("for s0 in range(0, n, WIDTH):", 1)
+        e("nl = min(WIDTH, n - s0)", 2)
+        e("W = np.zeros((NROWS, WIDTH))", 2)
+        e("Rng = np.empty(WIDTH, dtype=np.uint64)", 2)
+        e("noise = np.zeros(WIDTH)", 2)
+        e("buf = np.empty((nbuf, WIDTH))", 2)
+        e("cbuf = np.zeros((ncbuf, WIDTH))", 2)
+        e("any_noise = False", 2)
+        e("for i in range(WIDTH):", 2)
+        e("src = s0 + min(i, nl - 1)", 3)
+        for name in self.params:
+            e(f"W[{R('p:' + name)}, i] = P[src, {self.col[name]}]", 3)
+        for s in p.states:
+            e(f"W[{R('x:' + s)}, i] = P[src, {self.col['init_' + s]}]", 3)
+        for s in p.memory:
+            e(f"W[{R('m:' + s)}, i] = P[src, {self.col['init_' + s]}]", 3)
+        env = self.state_env()
+        e(f"y0 = measure({self.bind('measure', env)})", 3)
+        e(f"W[{R('s:y0')}, i] = y0; W[{R('s:ymeas')}, i] = y0; W[{R('s:peak')}, i] = y0", 3)
+        e(f"stp = abs(W[{H['sp']}, i] - y0)", 3)
+        e(f"W[{R('s:step')}, i] = stp if stp > 0.0 else 1.0", 3)
+        e(f"W[{R('s:dir')}, i] = 1.0 if W[{H['sp']}, i] >= y0 else -1.0", 3)
+        e(f"W[{R('s:active')}, i] = 1.0", 3)
+        for m in ("t98", "t10", "t90", "tlast"):
+            e(f"W[{R('s:' + m)}, i] = -1.0", 3)
+        e(f"W[{R('s:os')}, i] = -1e300", 3)
+        e("for j in range(nbuf):", 3)
+        e("buf[j, i] = y0", 4)
+        e("Rng[i] = seeds[src]", 3)
+        e(f"if W[{H['noise']}, i] > 0.0:", 3)
+        e("any_noise = True", 4)
+        e("k_rec = 0; pos = 0; cpos = 0", 2)
+        e("for step in range(n_steps):", 2)
+        e("t = step * dt", 3)
+        # ---- controller
+        e("if step % ctrl_every == 0:", 3)
+        e("if any_noise:", 4)
+        e("for i in range(WIDTH):", 5)
+        e(f"noise[i] = normal(Rng, i, W[{H['noise']}, i]) if W[{H['noise']}, i] > 0.0 else 0.0", 6)
+        e("first = step == 0", 4)
+        e("old = pos + 1", 4)
+        e("if old >= nbuf:", 4)
+        e("old = 0", 5)
+        e("for i in range(WIDTH):", 4)
+        e(f"y0 = W[{R('s:y0')}, i]", 5)
+        e(f"spf = W[{H['sp']}, i]", 5)
+        e(f"sp = spf if t >= W[{H['tstep']}, i] else y0", 5)
+        e(f"buf[pos, i] = measure({self.bind('measure', env)})", 5)
+        e("y = buf[old, i] + noise[i]", 5)
+        e(f"quant = W[{H['quant']}, i]", 5)
+        e("yq = quant * math.floor(y / quant + 0.5)", 5)
+        e("y = yq if quant > 0.0 else y", 5)
+        e("e = sp - y", 5)
+        if _PID_NEW:   # with set-point weighting and a derivative filter (issue 10)
+            e(f"ep = W[{H['b']}, i] * sp - y", 5)
+            e(f"u, integ, dnew = pid_update(e, ep, y, W[{R('s:eprev')}, i], W[{R('s:yprev')}, i], W[{R('s:integ')}, i], "
+              f"W[{R('s:dprev')}, i], Ts, W[{H['kp']}, i], W[{H['ki']}, i], W[{H['kd']}, i], W[{H['tf']}, i], "
+              f"W[{H['ulim']}, i], {self.aw}, {self.dmeas}, first, {self.corr})", 5)
+            e(f"W[{R('s:dprev')}, i] = dnew", 5)
+        else:
+            e(f"u, integ = pid_update(e, y, W[{R('s:eprev')}, i], W[{R('s:yprev')}, i], W[{R('s:integ')}, i], Ts, "
+              f"W[{H['kp']}, i], W[{H['ki']}, i], W[{H['kd']}, i], W[{H['ulim']}, i], {self.aw}, {self.dmeas}, first, "
+              f"{self.corr})", 5)
+        e(f"W[{R('s:integ')}, i] = integ; W[{R('s:eprev')}, i] = e; W[{R('s:yprev')}, i] = y", 5)
+        e(f"W[{R('s:ymeas')}, i] = y; W[{R('s:u')}, i] = u", 5)
+        if nd:
+            e("cbuf[cpos, i] = u", 5)
+            for j in range(nd):
+                e(f"back = cpos - int(W[{R(f'p:udelay_{j}')}, i])", 5)
+                e("back = back + ncbuf if back < 0 else back", 5)
+                e(f"W[{R(f's:ud{j}')}, i] = cbuf[back, i]", 5)
+        e("pos = old", 4)
+        e("cpos = cpos + 1 if cpos + 1 < ncbuf else 0", 4)
+        # ---- actuation + plant
+        e("for i in range(WIDTH):", 3)
+        e(f"u = W[{R('s:u')}, i]", 4)
+        loc = {"u": "u"}
+        for s in p.memory:
+            e(f"mo_{s} = W[{R('m:' + s)}, i]", 4)
+        if p.actuate is not None:
+            aenv = dict(loc)
+            aenv.update({s: f"mo_{s}" for s in p.memory})
+            aenv.update({s: f"x_{s}" for s in p.states})
+            for s in p.states:
+                e(f"x_{s} = W[{R('x:' + s)}, i]", 4)
+            outs = [f"mn_{s}" for s in p.memory] + [f"in_{s}" for s in p.inputs]
+            e(f"{', '.join(outs)}{',' if len(outs) == 1 else ''} = actuate({self.bind('actuate', aenv)})", 4)
+            for s in p.memory:
+                e(f"W[{R('m:' + s)}, i] = mn_{s}", 4)
+        else:
+            for s in p.states:
+                e(f"x_{s} = W[{R('x:' + s)}, i]", 4)
+        renv = dict(loc)
+        renv.update({s: f"mn_{s}" if p.actuate is not None else f"mo_{s}" for s in p.memory})
+        renv.update({s: f"in_{s}" for s in p.inputs})
+
+        def call(stage: str, xs: Mapping[str, str]) -> list[str]:
+            env2 = dict(renv)
+            env2.update(xs)
+            ds = [f"{stage}_{s}" for s in p.states]
+            os_ = [f"o_{o}" if stage == "k1" else "_" for o in p.outputs]
+            lhs = ", ".join(ds + os_)
+            e(f"{lhs}{',' if len(ds + os_) == 1 else ''} = rhs({self.bind('rhs', env2)})", 4)
+            return ds
+
+        x0 = {s: f"x_{s}" for s in p.states}
+        if self.method == "rk4":
+            call("k1", x0)
+            call("k2", {s: f"(x_{s} + 0.5 * dt * k1_{s})" for s in p.states})
+            call("k3", {s: f"(x_{s} + 0.5 * dt * k2_{s})" for s in p.states})
+            call("k4", {s: f"(x_{s} + dt * k3_{s})" for s in p.states})
+            for s in p.states:
+                e(f"x_{s} = x_{s} + dt / 6.0 * (k1_{s} + 2.0 * k2_{s} + 2.0 * k3_{s} + k4_{s})", 4)
+        else:
+            call("k1", x0)
+            vel = set(p.kinematics.values())
+            for s in p.states:   # velocities (and plain states) first ...
+                if s not in p.kinematics:
+                    e(f"x_{s} = x_{s} + k1_{s} * dt", 4)
+            for s, v in p.kinematics.items():   # ... then positions with the new velocity
+                e(f"x_{s} = x_{s} + x_{v} * dt", 4)
+            del vel
+        for s in p.states:
+            e(f"W[{R('x:' + s)}, i] = x_{s}", 4)
+        for o in p.outputs:
+            e(f"W[{R('o:' + o)}, i] = o_{o}", 4)
+        # ---- health + metrics
+        e("t_new = t + dt", 3)
+        e("for i in range(WIDTH):", 3)
+        e(f"active = W[{R('s:active')}, i] > 0.5", 4)
+        fin = " & ".join(f"(abs(W[{R('x:' + s)}, i]) < math.inf)" for s in p.states) or "True"
+        e(f"finite = {fin}", 4)
+        if p.valid is not None:
+            e(f"inside = valid({self.bind('valid', env)})", 4)
+        else:
+            e("inside = True", 4)
+        e("ok = active & finite & inside", 4)
+        e(f"status = W[{R('s:status')}, i]", 4)
+        e("status = 3.0 if (active & (not finite)) else status", 4)
+        e("status = 4.0 if (active & finite & (not inside)) else status", 4)
+        for o in p.outputs:
+            e(f"ov = W[{R('o:' + o)}, i]; oh = W[{R('h:' + o)}, i]", 4)
+            e(f"W[{R('h:' + o)}, i] = ov if ok else oh", 4)
+        e(f"tend = W[{R('s:tend')}, i]", 4)
+        e(f"W[{R('s:tend')}, i] = t_new if ok else tend", 4)
+        e(f"y0 = W[{R('s:y0')}, i]; spf = W[{H['sp']}, i]; tst = W[{H['tstep']}, i]", 4)
+        e("sp = spf if t >= tst else y0", 4)
+        e(f"y = measure({self.bind('measure', env)})", 4)
+        e("err = sp - y", 4)
+        e("aerr = abs(err)", 4)
+        e(f"iae0 = W[{R('s:iae')}, i]; itae0 = W[{R('s:itae')}, i]; ise0 = W[{R('s:ise')}, i]", 4)
+        e("iae = iae0 + aerr * dt", 4)
+        e("itae = itae0 + t_new * aerr * dt", 4)
+        e("ise = ise0 + err * err * dt", 4)
+        e(f"W[{R('s:iae')}, i] = iae if ok else iae0", 4)
+        e(f"W[{R('s:itae')}, i] = itae if ok else itae0", 4)
+        e(f"W[{R('s:ise')}, i] = ise if ok else ise0", 4)
+        if p.peak is not None:
+            e(f"pk = W[{R('o:' + p.peak[0])}, i]; pm = W[{R('s:pmax')}, i]", 4)
+            e(f"W[{R('s:pmax')}, i] = pk if (ok & (pk > pm)) else pm", 4)
+        e("stepped = ok & (t_new >= tst)", 4)
+        e("tr = t_new - tst", 4)
+        e(f"direction = W[{R('s:dir')}, i]; stp = W[{R('s:step')}, i]", 4)
+        e("prog = direction * (y - y0) / stp", 4)
+        for m, lev in (("t10", 0.1), ("t90", 0.9), ("t98", 0.98)):
+            e(f"tm = W[{R('s:' + m)}, i]", 4)
+            e(f"W[{R('s:' + m)}, i] = tr if (stepped & (prog >= {lev}) & (tm < 0.0)) else tm", 4)
+        e("over = direction * (y - spf)", 4)
+        e(f"osv = W[{R('s:os')}, i]", 4)
+        e(f"W[{R('s:os')}, i] = over if (stepped & (over > osv)) else osv", 4)
+        e(f"peak = W[{R('s:peak')}, i]; tpk = W[{R('s:tpeak')}, i]", 4)
+        e("higher = stepped & (direction * (y - peak) > 0.0)", 4)
+        e(f"W[{R('s:peak')}, i] = y if higher else peak", 4)
+        e(f"W[{R('s:tpeak')}, i] = tr if higher else tpk", 4)
+        e(f"tsv = W[{R('s:tset')}, i]", 4)
+        e(f"W[{R('s:tset')}, i] = tr if (stepped & (abs(y - spf) > 0.02 * stp)) else tsv", 4)
+        e("crossed = stepped & (over > 0.0)", 4)
+        e(f"tl = W[{R('s:tlast')}, i]", 4)
+        e(f"W[{R('s:tlast')}, i] = tr if crossed else tl", 4)
+        e("status = 1.0 if (crossed & stop_cross) else status", 4)
+        e("val = iae if cap_metric == 0 else (itae if cap_metric == 1 else ise)", 4)
+        e(f"capv = W[{R('p:cap')}, i]", 4)
+        e("status = 2.0 if (ok & (cap_metric >= 0) & (val > capv)) else status", 4)
+        e(f"W[{R('s:status')}, i] = status", 4)
+        e(f"W[{R('s:active')}, i] = 1.0 if (ok & (status == 0.0)) else 0.0", 4)
+        # ---- recording
+        e("if n_rec > 0 and step % rec_every == 0 and k_rec < n_rec:", 3)
+        e("for i in range(nl):", 4)
+        e("rec[s0 + i, k_rec, 0] = t_new", 5)
+        e(f"rec[s0 + i, k_rec, 1] = W[{H['sp']}, i] if t_new - 1e-12 >= W[{H['tstep']}, i] else W[{R('s:y0')}, i]", 5)
+        e(f"rec[s0 + i, k_rec, 2] = W[{R('s:ymeas')}, i]", 5)
+        e(f"rec[s0 + i, k_rec, 3] = measure({self.bind('measure', env)})", 5)
+        e(f"rec[s0 + i, k_rec, 4] = W[{R('s:u')}, i]", 5)
+        for j, key in enumerate(self.signal_rows):
+            e(f"rec[s0 + i, k_rec, {5 + j}] = W[{R(key)}, i]", 5)
+        e("k_rec += 1", 4)
+        e("if step % 256 == 255:", 3)
+        e("alive = 0.0", 4)
+        e("for i in range(WIDTH):", 4)
+        e(f"alive += W[{R('s:active')}, i]", 5)
+        e("if alive == 0.0:", 4)
+        e("break", 5)
+        e("for k in range(k_rec, n_rec):", 2)
+        e("for i in range(nl):", 3)
+        e("for j in range(rec.shape[2]):", 4)
+        e("rec[s0 + i, k, j] = math.nan", 5)
+        # ---- finish
+        e("for i in range(nl):", 2)
+        e("o = s0 + i", 3)
+        e(f"status = W[{R('s:status')}, i]", 3)
+        e("bad = (status == 3.0) | (status == 4.0)", 3)
+        O = {name: j for j, name in enumerate(OUT_FIELDS)}
+        e(f"out[o, {O['iae']}] = math.inf if bad else W[{R('s:iae')}, i]", 3)
+        e(f"out[o, {O['itae']}] = math.inf if bad else W[{R('s:itae')}, i]", 3)
+        e(f"out[o, {O['ise']}] = math.inf if bad else W[{R('s:ise')}, i]", 3)
+        e(f"out[o, {O['t98']}] = W[{R('s:t98')}, i] if W[{R('s:t98')}, i] >= 0.0 else math.nan", 3)
+        e(f"out[o, {O['overshoot']}] = W[{R('s:os')}, i] if W[{R('s:os')}, i] > 0.0 else 0.0", 3)
+        e(f"out[o, {O['t_last_over']}] = W[{R('s:tlast')}, i] if W[{R('s:tlast')}, i] >= 0.0 else math.nan", 3)
+        e(f"out[o, {O['final_y']}] = measure({self.bind('measure', env)})", 3)
+        e(f"out[o, {O['peak_y']}] = W[{R('s:peak')}, i]", 3)
+        e(f"out[o, {O['t_peak']}] = W[{R('s:tpeak')}, i]", 3)
+        e(f"out[o, {O['t10']}] = W[{R('s:t10')}, i] if W[{R('s:t10')}, i] >= 0.0 else math.nan", 3)
+        e(f"out[o, {O['t90']}] = W[{R('s:t90')}, i] if W[{R('s:t90')}, i] >= 0.0 else math.nan", 3)
+        e(f"out[o, {O['t_settle']}] = W[{R('s:tset')}, i]", 3)
+        e(f"out[o, {O['t_end']}] = W[{R('s:tend')}, i]", 3)
+        e(f"out[o, {O['status']}] = status", 3)
+        e(f"out[o, {O['y0']}] = W[{R('s:y0')}, i]", 3)
+        e(f"out[o, {O['max_pressure_pa']}] = W[{R('s:pmax')}, i]", 3)
+        return "\n".join(self.lines) + "\n"
+
+    @property
+    def signal_rows(self) -> list[str]:
+        p = self.plant
+        return [f"x:{s}" for s in p.states] + [f"m:{s}" for s in p.memory] + [f"h:{o}" for o in p.outputs]
+
+
+def touched_rows(plant) -> int:
+    """Rows of the work matrix the lane loops touch per step (for the L1 budget)."""
+    g = _Gen(plant, 8, "euler", {k: 0 for k in _switch_idents(plant)}, True, False, 0)
+    return len(g.rows)
+
+
+def choose_width(plant) -> int:
+    """The widest block (8-64 lanes) whose touched rows fit :data:`L1_BUDGET`."""
+    rows = touched_rows(plant)
+    best = WIDTHS[0]
+    for w in WIDTHS:
+        if rows * 8 * w <= L1_BUDGET:
+            best = w
+    return best
+
+
+def _switch_idents(plant) -> dict[str, Mapping[str, int]]:
+    from ..plants.protocol import ident
+    return {ident(k): v for k, v in plant.switches.items()}
+
+
+# ---------------------------------------------------------------------------------------------------
+# compiling
+def cache_dir() -> Path:
+    """Where generated sources and their compiled code live: ``$PAMTUNE_CACHE_DIR`` or
+    ``~/.cache/pamtune/harness``."""
+    d = os.environ.get("PAMTUNE_CACHE_DIR", "").strip()
+    p = Path(d) if d else Path.home() / ".cache" / "pamtune" / "harness"
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def _library_digest() -> str:
+    import numba
+
+    root = Path(__file__).resolve().parents[1]
+    files = sorted([*root.glob("models/*.py"), root / "control" / "pid.py", root / "sim" / "kernel.py",
+                    Path(__file__).resolve(), root / "plants" / "protocol.py"])
+    h = hashlib.sha256(numba.__version__.encode())
+    for f in files:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+@dataclass
+class Compiled:
+    """One compiled configuration: the numba dispatcher and what it was generated from."""
+
+    key: tuple
+    width: int
+    source: str
+    path: Path
+    fn: Any
+    columns: list[str]
+    signals: list[str]
+
+
+_COMPILED: dict[tuple, Compiled] = {}
+_LOCK = threading.Lock()
+
+
+def _normal(R, i, std):  # pragma: no cover - compiled
+    """A Gaussian sample (Box-Muller on lane i's splitmix64 stream), as the classic kernel's noise."""
+    r, u1 = splitmix(R[i])
+    r, u2 = splitmix(r)
+    R[i] = r
+    return std * math.sqrt(-2.0 * math.log(u1)) * math.cos(6.283185307179586 * u2)
+
+
+def compile_plant(plant, *, method: str = "euler", switches: Mapping[str, str] | None = None,
+                  anti_windup: bool = True, d_on_meas: bool = False, correction: int = 0,
+                  width: int | None = None, progress: bool = True) -> Compiled:
+    """Generate, compile (or load from the on-disk cache) the harness of ``plant``.
+
+    Parameters
+    ----------
+    plant : Plant
+    method : {"euler", "rk4"}
+    switches : mapping, optional
+        Batch-wide text fields (``section.name`` -> choice) of ``plant.switches``.
+    anti_windup, d_on_meas, correction
+        PID options (see :func:`pamtune.control.pid.pid_update`).
+    width : int, optional
+        Lanes per block (default :func:`choose_width`).
+    progress : bool
+        Print a line on stderr while compiling (not when loading from the cache).
+    """
+    import numba
+    from numba.extending import register_jitable
+
+    from ..control.pid import pid_update
+
+    if method not in ("euler", "rk4"):
+        raise ConfigError("simulation.method", method, "'euler' or 'rk4'")
+    sw_ids = _switch_idents(plant)
+    chosen: dict[str, int] = {}
+    for key, table in plant.switches.items():
+        from ..plants.protocol import ident
+        val = (switches or {}).get(key, plant.field_by_key[key].default)
+        if val not in table:
+            raise ConfigError(key, val, "one of " + ", ".join(table))
+        chosen[ident(key)] = int(table[val])
+    del sw_ids
+    width = int(width or choose_width(plant))
+    key = (id(plant), width, method, tuple(sorted(chosen.items())), bool(anti_windup), bool(d_on_meas), int(correction))
+    with _LOCK:
+        if key in _COMPILED:
+            return _COMPILED[key]
+        g = _Gen(plant, width, method, chosen, bool(anti_windup), bool(d_on_meas), int(correction))
+        g.col = {name: j for j, name in enumerate(g.params)}
+        init_names = [f"init_{s}" for s in (*plant.states, *plant.memory)]
+        for j, nm in enumerate(init_names):
+            g.col[nm] = len(g.params) + j
+        columns = list(g.params) + init_names
+        body = g.source()
+        header = ["# generated by pamtune.sim.harness - do not edit", "import math", "import numpy as np",
+                  f"WIDTH = {width}", f"NROWS = {len(g.rows)}", ""]
+        src = "\n".join(header) + body
+        h = hashlib.sha256(src.encode())
+        h.update(_library_digest().encode())
+        for f in plant.source_files():
+            h.update(f.read_bytes())
+        digest = h.hexdigest()[:24]
+        safe = "".join(c if c.isalnum() else "_" for c in plant.name)
+        path = cache_dir() / f"harness_{safe}_{digest}.py"
+        if not path.exists():
+            tmp = path.with_suffix(f".tmp{os.getpid()}")
+            tmp.write_text(src)
+            os.replace(tmp, path)
+        modname = f"_pamtune_harness_{safe}_{digest}"
+        spec = importlib.util.spec_from_file_location(modname, path)
+        mod = importlib.util.module_from_spec(spec)
+        mod.__dict__.update(rhs=plant.rhs, actuate=plant.actuate, measure=plant.measure, valid=plant.valid,
+                            pid_update=pid_update, normal=register_jitable(_normal))
+        spec.loader.exec_module(mod)
+        sys.modules[modname] = mod
+        cache = os.environ.get("PAMTUNE_NO_CACHE", "") == ""
+        fn = numba.njit(nogil=True, cache=cache, fastmath=_FASTMATH, error_model="numpy")(mod.run)
+        signals = BASE_SIGNALS + list(plant.states) + list(plant.memory) + list(plant.outputs)
+        c = Compiled(key, width, src, path, fn, columns, signals)
+        # compile now (or load the cached machine code), with a message when it is a real compile
+        P = np.zeros((1, len(columns)))
+        opts = np.zeros(len(OPT_NAMES), dtype=np.int64)
+        opts[1] = opts[2] = opts[3] = opts[7] = 1
+        cached = _is_cached(fn)
+        if progress and not cached:
+            print(f"pamtune: compiling the {plant.name} harness ({method}, width {width}; once per machine, "
+                  f"~10-60 s) ...", file=sys.stderr, flush=True)
+        fn(P, opts, 1e-4, np.zeros(1, np.uint64), np.zeros((1, len(OUT_FIELDS))), np.zeros((1, 1, len(signals))))
+        _COMPILED[key] = c
+        return c
+
+
+def _is_cached(fn) -> bool:
+    try:
+        return Path(fn._cache._cache_file._index_path).exists()
+    except AttributeError:  # pragma: no cover - numba internals changed, or no cache
+        return False
+
+
+# ---------------------------------------------------------------------------------------------------
+# running
+def options(params: Mapping[str, Any], *, n_delays: int = 0, max_delay_samples: int = 0, record_every: int = 0,
+            stop_on_cross: bool = False, cap_metric: str | None = None, duration_s: float | None = None,
+            dt_s: float | None = None) -> tuple[np.ndarray, float, int]:
+    """Batch-wide integer options, the step ``dt`` and the controller decimation."""
+    dt = float(dt_s if dt_s is not None else params["simulation.dt_s"])
+    dur = float(duration_s if duration_s is not None else params["scenario.duration_s"])
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ConfigError("dt_s", dt_s, "a positive step in seconds")
+    if not (dur > 0 and math.isfinite(dur)):
+        raise ConfigError("duration_s", duration_s, "a positive duration in seconds")
+    n_steps = int(round(dur / dt))
+    rate = params["controller.rate_hz"]
+    ctrl_every = 1 if rate <= 0 else max(1, int(round(1.0 / (rate * dt))))
+    delay = int(round(params["sensor.delay_s"] / (ctrl_every * dt)))
+    caps = {None: -1, "iae": 0, "itae": 1, "ise": 2}
+    if cap_metric not in caps:
+        raise ConfigError("cap_metric", cap_metric, "one of iae, itae, ise")
+    n_rec = 0 if record_every <= 0 else (n_steps + record_every - 1) // record_every
+    opts = np.zeros(len(OPT_NAMES), dtype=np.int64)
+    opts[:] = [n_steps, ctrl_every, delay + 1, max(record_every, 1), n_rec, bool(stop_on_cross), caps[cap_metric],
+               max_delay_samples + 1]
+    return opts, dt, ctrl_every
+
+
+def default_threads() -> int:
+    from .backends import default_threads as dt
+    return dt()
+
+
+_POOL: Any = None
+
+
+def _pool(threads: int):
+    global _POOL
+    from concurrent.futures import ThreadPoolExecutor
+
+    if _POOL is None or _POOL._max_workers < threads:
+        _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="pamtune-harness")
+    return _POOL
+
+
+def run_compiled(c: Compiled, P: np.ndarray, opts: np.ndarray, dt: float, seeds: np.ndarray, out: np.ndarray,
+                 rec: np.ndarray, threads: int | None = None) -> None:
+    """Run a packed batch on ``threads`` threads, one contiguous slice of whole blocks each."""
+    n = P.shape[0]
+    if n == 0:
+        return
+    nt = default_threads() if threads is None else max(1, int(threads))
+    nblocks = -(-n // c.width)
+    nt = max(1, min(nt, nblocks))
+    per = -(-nblocks // nt) * c.width
+    slices = [(s, min(s + per, n)) for s in range(0, n, per)]
+
+    def work(se):
+        s, e = se
+        c.fn(P[s:e], opts, dt, seeds[s:e], out[s:e], rec[s:e])
+
+    if len(slices) == 1:
+        work(slices[0])
+    else:
+        list(_pool(len(slices)).map(work, slices))
+
+
+__all__ = ["compile_plant", "run_compiled", "lane_values", "options", "choose_width", "OUT_FIELDS",
+           "STATUS_NAMES", "BASE_SIGNALS", "cache_dir", "Compiled"]
+
+
+def vector_report(c: Compiled) -> dict[str, int]:
+    """Count arithmetic instructions in the compiled machine code (numba's ``inspect_asm``):
+    packed double on ymm/zmm registers (vectorised lanes: 4 or 8 per instruction) vs scalar
+    double (``...sd``). The harness's lane loops are vectorised when the packed count is large."""
+    import re
+
+    asm = "\n".join(c.fn.inspect_asm().values())
+    ops = r"(?:add|sub|mul|div|sqrt|max|min|fmadd\d*|fmsub\d*|fnmadd\d*|fnmsub\d*|blendv|cmp)"
+    packed_y = len(re.findall(rf"\bv{ops}pd\s+[^\n]*%ymm", asm))
+    packed_z = len(re.findall(rf"\bv{ops}pd\s+[^\n]*%zmm", asm))
+    scalar = len(re.findall(rf"\bv{ops}sd\s", asm))
+    return {"packed_ymm": packed_y, "packed_zmm": packed_z, "scalar": scalar,
+            "vdivpd": len(re.findall(r"\bvdivpd\s+[^\n]*%[yz]mm", asm)),
+            "vsqrtpd": len(re.findall(r"\bvsqrtpd\s+[^\n]*%[yz]mm", asm))}
