@@ -78,6 +78,8 @@ DEFAULTS: dict[str, tuple[float, str, str]] = {
     "valves.fill_conductance_m3_per_s_pa": (4e-9, "m^3/(s Pa)", "ISO 6358 sonic conductance C of the fill valve"),
     "valves.exhaust_conductance_ratio": (1.0, "-", "exhaust valve C / fill valve C"),
     "valves.critical_pressure_ratio": (0.38, "-", "ISO 6358 b of both valves"),
+    "valves.fill_max_flow_kg_per_s": (1e-3, "kg/s", "flow scale m_max of the empirical law (eq. 6.6, pamtune's reading)"),
+    "valves.flow_exponent": (1.0, "-", "exponent s + f of the empirical law"),
     "valves.dead_time_s": (0.0, "s", "delay from a PWM value in the file to the valve's flow"),
     "gas.temperature_k": (293.15, "K", "gas temperature (isothermal)"),
     "gas.atmosphere_pa": (101325.0, "Pa", "atmospheric pressure"),
@@ -144,6 +146,7 @@ class Rig:
     fitted: dict[str, Any] = field(default_factory=dict)
     path: str | None = None
     raw: dict[str, Any] = field(default_factory=dict)
+    valve_law: str = "iso6358"
 
     # ------------------------------------------------------------------------------------------
     def get(self, key: str) -> float:
@@ -227,6 +230,8 @@ class Rig:
         for k, val in self.model_params.items():
             d["muscle"][k] = val
         d.setdefault("hysteresis", {})["kind"] = self.hysteresis
+        if self.drive == "valves":
+            d.setdefault("valves", {})["law"] = self.valve_law
         d["unknowns"] = {k: [lo, hi] for k, (lo, hi) in self.unknowns.items()}
         d["per_recording"] = {"names": list(self.per_recording)}
         if fitted:
@@ -301,8 +306,12 @@ def rig_from_dict(raw: Mapping[str, Any], source: str | None = None) -> Rig:
     values = {k: v[0] for k, v in DEFAULTS.items()}
     model_params: dict[str, float] = {}
     mparams = set(model_class(model).param_names())
+    valves = dict(raw.get("valves", {}))
+    law = valves.pop("law", "iso6358")
+    if law not in ("iso6358", "empirical"):
+        raise ConfigError("valves.law", law, "'iso6358' or 'empirical' (pamtune.models.valves)", source)
     for sec in ("load", "creep", "regulator", "valves", "gas", "sim"):
-        for k, v in raw.get(sec, {}).items():
+        for k, v in (valves if sec == "valves" else raw.get(sec, {})).items():
             key = f"{sec}.{k}"
             if key not in DEFAULTS:
                 allowed = [d for d in DEFAULTS if d.startswith(sec + ".")]
@@ -342,7 +351,7 @@ def rig_from_dict(raw: Mapping[str, Any], source: str | None = None) -> Rig:
         if n_ not in unk:
             raise ConfigError("per_recording.names", n_, "parameters also listed in [unknowns] (they need bounds)", source)
     rig = Rig(name, spec, drive, list(outputs), pos_from, model, hkind, values, model_params, unk, list(per),
-              dict(raw.get("fitted", {})), source, dict(raw))
+              dict(raw.get("fitted", {})), source, dict(raw), law)
     rig.geometry()
     for k, (lo, hi) in unk.items():
         v = rig.get(k)

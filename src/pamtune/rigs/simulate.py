@@ -46,7 +46,7 @@ from ..models.gas import pressure as gas_pressure
 from ..models.geometry import volume
 from ..models.muscle import braid_tension
 from ..models.regulator import regulator_setpoint, regulator_step
-from ..models.valves import iso6358_flow
+from ..models.valves import LAWS, flow
 from .recording import Recording
 from .rig import Rig
 
@@ -183,6 +183,15 @@ def _input_at(t_rows: np.ndarray, values: np.ndarray, tau: np.ndarray, staircase
     return values[np.clip(k, 0, len(values) - 1)]
 
 
+def _input_mean(t_rows: np.ndarray, values: np.ndarray, tau: np.ndarray, dt: float, before: float) -> np.ndarray:
+    """Mean over ``[tau, tau + dt)`` of a transient's zero-order-held row input (``before`` ahead of
+    the first row): exact, so a delay moves the flow continuously (a fit can estimate it)."""
+    t_ext = np.concatenate([[t_rows[0] - 1e6], t_rows, [t_rows[-1] + 1e6]])
+    v_ext = np.concatenate([[before], values])
+    U = np.concatenate([[0.0], np.cumsum(v_ext * np.diff(t_ext))])   # integral at t_ext
+    return (np.interp(tau + dt, t_ext, U) - np.interp(tau, t_ext, U)) / dt
+
+
 def replay_regulator(rig: Rig, t: np.ndarray, u: np.ndarray, p0: float, staircase: bool,
                      period: float | None, dt: float = 0.005) -> np.ndarray:
     """Pressure [Pa gauge] at the row times ``t`` for the command ``u`` [V], from ``p0``."""
@@ -211,7 +220,7 @@ def _wsum(w, y):  # pragma: no cover - numba
 
 @njit(cache=True)
 def _valve_loop(vf, ve, dt, m0, y0, radii, weights, p_grid, l_grid, L, n, vdead, ps_abs, p_atm,
-                c_fill, c_exh, b, T_gas):  # pragma: no cover - numba
+                c_fill, c_exh, b, T_gas, law, m_fill, m_exh, expo, dp_ref):  # pragma: no cover - numba
     steps = len(vf)
     p_out = np.empty(steps)
     l_out = np.empty(steps)
@@ -224,7 +233,8 @@ def _valve_loop(vf, ve, dt, m0, y0, radii, weights, p_grid, l_grid, L, n, vdead,
         for i in range(len(radii)):
             y[i] = max(pg - radii[i], min(pg + radii[i], y[i]))
         l = np.interp(_wsum(weights, y), p_grid, l_grid)
-        mdot = vf[j] * iso6358_flow(ps_abs, p_abs, c_fill, b, T_gas) - ve[j] * iso6358_flow(p_abs, p_atm, c_exh, b, T_gas)
+        mdot = (vf[j] * flow(law, ps_abs, p_abs, c_fill, b, T_gas, m_fill, expo, 0.0, dp_ref)
+                - ve[j] * flow(law, p_abs, p_atm, c_exh, b, T_gas, m_exh, expo, 0.0, dp_ref))
         m = max(m + mdot * dt, 1e-12)
         p_out[j] = pg
         l_out[j] = l
@@ -262,13 +272,9 @@ def replay(rig: Rig, rec: Recording, mask: np.ndarray | None = None) -> Replay:
             dt = rig.get("sim.step_s")
             tau = np.arange(t[0], t[-1] + dt * 0.5, dt)
             d = rig.get("valves.dead_time_s")
-            vf = _input_at(t, sig["valve_fill"][a:b], tau - d, False, 0.0)
-            ve = _input_at(t, sig["valve_exhaust"][a:b], tau - d, False, 0.0)
-            if d > 0:   # before the first row the valves were as in the history before it
-                early = tau - d < t[0]
-                prev = max(a - 1, 0)
-                vf[early] = sig["valve_fill"][prev] if a > 0 else 0.0
-                ve[early] = sig["valve_exhaust"][prev] if a > 0 else 0.0
+            # before the first row the valves were as in the row before it (closed at the start)
+            vf = _input_mean(t, sig["valve_fill"][a:b], tau - d, dt, sig["valve_fill"][a - 1] if a > 0 else 0.0)
+            ve = _input_mean(t, sig["valve_exhaust"][a:b], tau - d, dt, sig["valve_exhaust"][a - 1] if a > 0 else 0.0)
             p0 = float(pm[a]) if pm is not None else 0.0
             y0 = _pi_state(pm[hist:a] if pm is not None else np.zeros(0), p0, radii)
             l_start = float(np.interp(np.dot(weights, y0), p_grid, l_grid))
@@ -280,7 +286,10 @@ def replay(rig: Rig, rec: Recording, mask: np.ndarray | None = None) -> Replay:
                                        weights.astype(float), p_grid, l_grid, L, nt, rig.get("muscle.dead_volume_m3"),
                                        rig.get("valves.supply_pressure_pa") + p_atm, p_atm, c_fill,
                                        c_fill * rig.get("valves.exhaust_conductance_ratio"),
-                                       rig.get("valves.critical_pressure_ratio"), T_gas)
+                                       rig.get("valves.critical_pressure_ratio"), T_gas, LAWS[rig.valve_law],
+                                       rig.get("valves.fill_max_flow_kg_per_s"),
+                                       rig.get("valves.fill_max_flow_kg_per_s") * rig.get("valves.exhaust_conductance_ratio"),
+                                       rig.get("valves.flow_exponent"), rig.get("valves.supply_pressure_pa"))
             tt = np.concatenate([[t[0]], tau + dt])
             p_pred = np.interp(t, tt, np.concatenate([[p0], p_int]))
             l_traj = np.interp(t, tt, np.concatenate([[l_start], l_int]))
