@@ -46,21 +46,26 @@ def run(args: argparse.Namespace) -> int:
     p = load_params(args.name)
     if action == "write":
         from pathlib import Path
-        Path(args.out).write_text(p.to_toml())
+        from ..params.labels import extra_toml
+        Path(args.out).write_text(p.to_toml() + extra_toml(p))
         if args.json:
             print_json({"written": args.out, "name": p.name})
         else:
             print(f"wrote {args.out}")
         return 0
-    rows = p.table()
+    from ..params.labels import field_rows, labels_for
+    rows = field_rows(p)
     if args.section:
         if args.section not in SECTIONS:
             raise ConfigError("--section", args.section, "one of " + ", ".join(SECTIONS))
         rows = [r for r in rows if r["key"].split(".")[0] == args.section]
     if args.json:
-        print_json({"name": p.name, "source": p.source, "fields": rows})
+        print_json({"name": p.name, "source": p.source, "labels": labels_for(p).to_dict(), "fields": rows})
         return 0
-    print(f"parameter set {p.name!r} ({p.source})")
+    lab = labels_for(p)
+    print(f"parameter set {p.name!r} ({p.source}): {lab.system}")
+    print(f"output: {lab.output_label}; default tuning bounds {lab.bounds_text()}"
+          + (f" ({lab.bounds_reason})" if lab.bounds_reason else ""))
     section = None
     for r in rows:
         sec = r["key"].split(".")[0]

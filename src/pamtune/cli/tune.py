@@ -26,7 +26,7 @@ TUNE_KEYS = ("objective", "optimizer", "budget", "batch", "bounds", "seed", "noi
              "study_name", "options", "bench", "secret_file", "out", "duration_s")
 
 DEFAULTS: dict[str, Any] = {"objective": "iae", "optimizer": "swoa", "budget": 500, "batch": None,
-                            "bounds": "kp=0:5000,ki=0:4000,kd=0:20", "seed": 0, "noise": 0.0,
+                            "bounds": None, "seed": 0, "noise": 0.0,
                             "jitter": 0.0, "study": None, "study_name": None, "options": {},
                             "bench": None, "secret_file": None, "out": None, "duration_s": None}
 
@@ -43,7 +43,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--optimizer", help="optimiser name, see pamtune.optim.available() (default swoa)")
     p.add_argument("--budget", help="total evaluations of the study (default 500)")
     p.add_argument("--batch", help="points per ask (default 64 in simulation, 1 on a bench)")
-    p.add_argument("--bounds", help="NAME=LO:HI,... (default kp=0:5000,ki=0:4000,kd=0:20)")
+    p.add_argument("--bounds", help="NAME=LO:HI,... (default: the parameter set's [tuning] bounds, "
+                   "kp=0:5000,ki=0:4000,kd=0:20 for thesis-table1; see `pamtune params show CONFIG`)")
     p.add_argument("--study", help="SQLite file (runs.db) or Optuna RDB URL; default: in memory")
     p.add_argument("--study-name", help="study name (default CONFIG-OBJECTIVE-OPTIMIZER-seedS)")
     p.add_argument("--seed", help="optimiser and noise seed (default 0)")
@@ -151,6 +152,11 @@ def resolve_settings(args: argparse.Namespace, params: Any) -> dict[str, Any]:
         s["duration_s"] = _float(s["duration_s"], "--duration", 1e-3, 1e4)
     from ..study.runner import parse_bounds
 
+    if s["bounds"] is None:  # the parameter set's own box (units of its output)
+        from ..params.labels import labels_for
+        s["bounds"] = labels_for(params).bounds
+    from ._common import check_output_path
+    check_output_path(s["out"], "--out" if args.out is not None else "tune.out", "dir")
     try:
         s["names"], s["bounds_array"] = parse_bounds(s["bounds"])
     except ConfigError as exc:

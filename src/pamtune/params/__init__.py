@@ -24,7 +24,8 @@ from .spec import FIELD_BY_KEY, FIELDS, SECTIONS, Field
 
 #: Top-level tables a config may carry for other commands; kept verbatim in ``extra``.
 EXTRA_SECTIONS = frozenset({"meta", "tune", "sweep", "schedule", "bench", "cluster", "robust",
-                            "fit", "design", "track", "objective"})
+                            "fit", "design", "track", "objective",
+                            "labels", "tuning"})  # labels, units, default bounds: pamtune.params.labels
 
 
 def _check(field: Field, value: Any, source: str | None) -> Any:

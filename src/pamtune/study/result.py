@@ -114,6 +114,10 @@ class TuneResult:
     def _thesis_rows(self) -> list[dict[str, Any]]:
         if self.names != ["kp", "ki", "kd"]:
             return []
+        from ..params.labels import labels_for
+        params = getattr(self._study, "params", None)
+        if params is not None and not labels_for(params).thesis_gains:  # tuned for another system
+            return []
         return [dict(r) for r in THESIS_GAINS]
 
     def scores(self) -> dict[str, Any]:
@@ -235,7 +239,12 @@ class TuneResult:
         if y.size and np.all(np.isfinite(y[-max(1, y.size // 2):])) and np.nanmin(y) > 0:
             ax.set_yscale("log")
         ax.set_xlabel("evaluations")
-        ax.set_ylabel(self.objective)
+        params = getattr(self._study, "params", None)
+        if params is not None:
+            from ..params.labels import labels_for
+            ax.set_ylabel(labels_for(params).objective_label(self.objective))
+        else:
+            ax.set_ylabel(self.objective)
         ax.set_title(f"{self.study_name}: {self.optimizer}, {self.objective}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)

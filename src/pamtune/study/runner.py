@@ -27,11 +27,11 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, PamtuneError
 from .evaluator import Evaluator, NoiseSpec, SimEvaluator
 from .storage import StudyStore, TrialRecord
 
-__all__ = ["Study", "StudyMismatchError", "tune", "default_study_name", "parse_bounds",
+__all__ = ["Study", "StudyMismatchError", "StudyFailedError", "tune", "default_study_name", "parse_bounds",
            "DEFAULT_BOUNDS", "trial_id_for"]
 
 #: The SA exploration area of the thesis (6.8.1.2): kp 0-5000, ki 0-4000, kd 0-20.
@@ -43,6 +43,27 @@ REPLAY_RTOL = 1e-9
 
 class StudyMismatchError(ConfigError):
     """The stored study cannot be replayed with the requested settings."""
+
+
+class StudyFailedError(PamtuneError):
+    """No evaluation of the study gave a finite cost: nothing can be recommended.
+
+    Attributes
+    ----------
+    reasons : dict of str to int
+        Why the evaluations failed (a bench's abort reasons, the simulator's status), with counts.
+    n_evaluations : int
+    """
+
+    def __init__(self, message: str, reasons: Mapping[str, int], n_evaluations: int):
+        self.reasons = dict(reasons)
+        self.n_evaluations = int(n_evaluations)
+        super().__init__(message)
+
+
+#: Names of failure statuses (simulator 1-4, bench 5-6) for evaluations whose reason is not known.
+_STATUS_WHY = {0: "non-finite cost", 1: "stopped at set-point crossing", 2: "objective above cap",
+               3: "diverged", 4: "geometry out of range", 5: "aborted by the bench", 6: "bench fault"}
 
 
 def _safe(name: str) -> str:
@@ -245,6 +266,8 @@ class Study:
         })
         self.store = StudyStore(storage, study_name, self.names, self.bounds)
         self._config_toml = config_toml
+        self._failures: dict[str, int] = {}  # why evaluations of this run failed (with counts)
+        self._fail_example: dict[str, str] = {}  # the first full reason of each
 
     def _make_optimizer(self, budget: int | None = None) -> Any:
         from .. import optim
@@ -314,6 +337,8 @@ class Study:
         finally:
             if bar is not None:
                 bar.close()
+        if not any(math.isfinite(r.cost) for r in hist.records):
+            self._fail(hist)
         self._set_recommended(opt, hist, finished=True)
         wall = time.perf_counter() - t0
         return TuneResult(study=self, optimizer=opt, history=hist, n_replayed=n_replayed,
@@ -331,8 +356,15 @@ class Study:
             raise ConfigError("evaluator.evaluate", f"{res.costs.shape[0]} costs",
                               f"{X.shape[0]} costs, one per row")
         out = []
+        why = list((res.info or {}).get("bench_status") or [])  # a bench: the server's reasons
         for i, (e, p) in enumerate(zip(evals, positions)):
             c = float(res.costs[i])
+            if not math.isfinite(c):
+                w = str(why[i]) if i < len(why) and why[i] and why[i] != "ok" else \
+                    _STATUS_WHY.get(int(res.status[i]), f"status {int(res.status[i])}")
+                key = w.split(" (", 1)[0]
+                self._failures[key] = self._failures.get(key, 0) + 1
+                self._fail_example.setdefault(key, w)
             out.append(TrialRecord(e, batch, p, batch_size, np.asarray(X[i], dtype=float).copy(),
                                    c if math.isfinite(c) else math.inf, int(res.status[i]), ids[i],
                                    {k: float(v[i]) for k, v in res.metrics.items()}))
@@ -398,6 +430,25 @@ class Study:
             n_replayed += len(rs)
             start += bs
         return n_replayed, n_new
+
+    def _fail(self, hist: "_History") -> None:
+        """Every evaluation failed: store that nothing is recommended and raise, saying why."""
+        n = hist.n
+        reasons = dict(self._failures)
+        known = sum(reasons.values())
+        if known < n:  # replayed failures: only their status codes are stored
+            for r in hist.records[:n - known]:
+                w = _STATUS_WHY.get(int(r.status), f"status {int(r.status)}")
+                reasons[w] = reasons.get(w, 0) + 1
+        top = sorted(reasons.items(), key=lambda kv: -kv[1])
+        text = "; ".join(f"{k} x{v}" + (f", e.g. {self._fail_example[k][len(k):].strip(' ()')}"
+                                        if self._fail_example.get(k, k) != k else "") for k, v in top[:5]) + (f"; {len(top) - 5} more reasons" if len(top) > 5 else "")
+        self.store.set_attr("recommended", {"gains": None, "rule": None, "n_evals": n, "time": time.time(),
+                                            "owner": self._owner(), "finished": True,
+                                            "failed": "no finite evaluation", "reasons": reasons})
+        raise StudyFailedError(
+            f"study {self.study_name}: none of its {n} evaluations gave a finite {self.objective} "
+            f"({text}); nothing is recommended (stored in {self.store.url})", reasons, n)
 
     def _fmt(self, x: np.ndarray) -> str:
         return "{" + ", ".join(f"{n}={v:.10g}" for n, v in zip(self.names, x)) + "}"
@@ -495,7 +546,8 @@ def tune(params: Any = "thesis-table1", objective: Any = "iae", optimizer: str =
     budget : int
         Total evaluations.
     bounds : mapping, str or sequence, optional
-        ``{"kp": (0, 5000), "ki": (0, 4000), "kd": (0, 20)}`` (the default, the thesis's SA area).
+        ``{"kp": (0, 5000), "ki": (0, 4000), "kd": (0, 20)}``. Default: the parameter set's
+        ``[tuning]`` bounds (:func:`pamtune.params.labels.labels_for`; for Table 1 the thesis's SA area).
     batch : int, optional
         Points per ask (default: 64 on the simulator, one simulator block; 1 otherwise).
     seed : int
@@ -525,6 +577,9 @@ def tune(params: Any = "thesis-table1", objective: Any = "iae", optimizer: str =
     from ..sim import as_params
 
     p = as_params(params)
+    if bounds is None:  # the parameter set's own box, in the units of its output
+        from ..params.labels import labels_for
+        bounds = labels_for(p).bounds
     if evaluator is None:
         if isinstance(bounds, (Mapping, str)):
             names = parse_bounds(bounds)[0]  # ConfigError naming bounds.NAME for a bad entry
