@@ -26,7 +26,7 @@ from ..errors import PamtuneError
 #: Sub-command modules, in the order ``--help`` lists them. A module that is absent is skipped.
 COMMANDS = [
     "simulate", "params", "demo", "tune", "benchmark", "sweep", "plot", "schedule",
-    "fit", "design", "bench", "track",
+    "fit", "design", "bench", "track", "validate",
 ]
 
 

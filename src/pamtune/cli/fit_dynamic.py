@@ -42,12 +42,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--threads", type=int, help="simulator threads (default: all cores)")
     s.add_argument("--out", metavar="TOML", help="write the fitted parameter set")
     s.add_argument("--plot", metavar="PNG", help="plot measured vs fitted responses")
+    from .fit_rig import add_arguments as _rig_arguments   # --config RIG.toml: real rigs (issue 13)
+
+    _rig_arguments(s)
     add_json_flag(s)
     s.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``pamtune fit dynamic``."""
+    from ..rigs.rig import is_rig_file
+
+    if is_rig_file(args.config):   # a rig description: the real-rig path (pamtune.cli.fit_rig)
+        from .fit_rig import run_rig
+
+        return run_rig(args, DEFAULT_FIT)
     import sys
 
     from ..errors import ConfigError
