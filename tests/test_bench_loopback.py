@@ -353,7 +353,7 @@ def test_security_rejections_never_stop_the_loop(tmp_path, cleanup):
     assert _raw(srv.url, pr.encode_frame(m))["body"]["code"] == "unauthorised"
     # a half-sent frame and a dropped connection
     _raw(srv.url, struct.pack(">I", 100) + b"{", read=False)
-    # too many open connections: the extra one is closed at once (default cap 16)
+    # too many open connections: idle unauthenticated ones are evicted to admit new ones (cap 16)
     ok.close()
     host, port = pr.parse_url(srv.url)
     import select
@@ -363,15 +363,16 @@ def test_security_rejections_never_stop_the_loop(tmp_path, cleanup):
     while len(closed) < 4 and time.monotonic() < t_end:
         r, _, _ = select.select([h for h in held if h not in closed], [], [], 0.5)
         closed.update(h for h in r if h.recv(1) == b"")
-    assert len(closed) >= 4  # the connections over the cap were closed by the server
+    assert len(closed) >= 4  # connections over the cap: the idlest unauthenticated ones were evicted
     for h in held:
         h.close()
     # the loop kept running and a proper trial still works
     st = ok.status()
     assert st["counters"]["ticks"] > ticks0 and st["state"] in ("idle", "resetting")
     rej = st["counters"]["rejected"]
-    for code in ("unauthorised", "replay", "oversized", "malformed", "schema", "busy"):
+    for code in ("unauthorised", "replay", "oversized", "malformed", "schema"):
         assert rej.get(code, 0) >= 1, rej
+    assert st["counters"]["evicted"] >= 4
     res = ok.run_trial("sec:ok", GAINS, PROFILE, 1.0)
     assert res["status"] == "ok"
     err = srv.stderr()

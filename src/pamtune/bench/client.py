@@ -78,6 +78,7 @@ class BenchClient:
         self.max_frame = int(max_frame_bytes)
         self.sock: socket.socket | None = None
         self.stats = {"requests": 0, "retries": 0, "reconnects": 0}
+        self._contacted = False  # a valid reply was received once: refusals then mean a restart
 
     def close(self) -> None:
         """Close the connection (a later request reconnects)."""
@@ -95,10 +96,23 @@ class BenchClient:
 
     def _connect(self) -> socket.socket:
         if self.sock is None:
-            self.sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
+            try:
+                self.sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
+            except socket.gaierror as exc:
+                raise BenchUnavailable(f"bench {self.url}: cannot resolve host {self.host!r} ({exc.strerror or exc})") from None
+            except (ConnectionRefusedError, OSError) as exc:
+                if self._contacted or isinstance(exc, (socket.timeout, TimeoutError)):
+                    raise
+                # nothing has ever answered here: a refusal is not a transient fault, fail fast
+                why = "connection refused" if isinstance(exc, ConnectionRefusedError) else (exc.strerror or str(exc))
+                raise BenchUnavailable(f"no bench server at {self.url} ({why}): start it with 'pamtune bench "
+                                       "serve ...' or check the host and port") from None
             self.sock.settimeout(self.timeout_s)
             self.stats["reconnects"] += 1
         return self.sock
+
+    def _budget_s(self) -> float:
+        return sum(min(self.max_backoff_s, 0.05 * 2 ** k) + self.timeout_s for k in range(self.retries))
 
     def request(self, mtype: str, body: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """Send one request and return the reply body (Lazy Pirate).
@@ -122,9 +136,13 @@ class BenchClient:
                 sock.sendall(pr.encode_frame(msg, self.max_frame))
                 reply = pr.recv_frame(sock, 1 << 30)
                 pr.validate_reply(reply)
-                if reply["type"] == "error" and reply["body"].get("code") in ("unauthorised", "replay", "schema", "version"):
+                code0 = reply["body"].get("code") if reply["type"] == "error" else None
+                if code0 in ("unauthorised", "replay", "schema", "version"):
                     # refused outright: an unverifiable error reply can only make us stop, never accept
                     raise BenchRefused(reply["body"]["code"], str(reply["body"].get("message", "")))
+                if code0 in ("busy", "timeout") and reply["body"].get("re") is None:
+                    # answered before our request was read (connection cap, slow frame): try again
+                    raise pr.ProtocolError(code0, str(reply["body"].get("message", ""))[:200])
                 pr.verify_reply(reply, self.secret, nonce)
             except pr.ProtocolError as exc:
                 last_err = exc
@@ -138,15 +156,21 @@ class BenchClient:
                         time.sleep(self.poll_s)
                         continue  # not a network failure: wait for the queue
                     raise BenchRefused(code, rb.get("message", ""))
+                self._contacted = True
                 return rb
             self.close()
             attempt += 1
             self.stats["retries"] += 1
             if attempt <= self.retries:
                 wait = min(self.max_backoff_s, 0.05 * 2 ** (attempt - 1))
-                log.info("bench %s: %s; retry %d/%d in %.2f s", self.url, last_err, attempt, self.retries, wait)
+                what = _describe(last_err)
+                if attempt == 1:  # say once what is happening (a restart of the server, a lossy link)
+                    log.warning("bench %s: %s; retrying (up to %d times, about %.0f s)", self.url, what,
+                                self.retries, self._budget_s())
+                else:
+                    log.info("bench %s: %s; retry %d/%d in %.2f s", self.url, what, attempt, self.retries, wait)
                 time.sleep(wait)
-        raise BenchUnavailable(f"no reply from {self.url} after {self.retries + 1} attempts ({last_err})")
+        raise BenchUnavailable(f"no reply from {self.url} after {self.retries + 1} attempts ({_describe(last_err)})")
 
     # ---- convenience -----------------------------------------------------------------------------
     def status(self) -> dict[str, Any]:
@@ -195,6 +219,19 @@ class BenchClient:
                     raise
                 log.warning("bench: trial %s unknown to the server (restarted?); submitting again", trial_id)
                 r = self.submit(trial_id, gains, profile, duration_s)
+
+
+def _describe(exc: Exception | None) -> str:
+    """One line for a failed attempt."""
+    if isinstance(exc, (socket.timeout, TimeoutError)):
+        return "no reply in time (timeout)"
+    if isinstance(exc, ConnectionRefusedError):
+        return "connection refused (server restarting?)"
+    if isinstance(exc, (ConnectionResetError, BrokenPipeError)):
+        return "connection reset"
+    if isinstance(exc, pr.ProtocolError):
+        return f"bad or unverifiable reply ({exc.code}: {exc.message})"
+    return str(exc)
 
 
 def _eval_result_cls() -> Any:
@@ -286,7 +323,8 @@ class BenchEvaluator:
                 if exc.code == "fault":
                     raise  # a latched fault needs a person; the study stops and resumes later
                 log.error("bench refused trial %s: %s", tid, exc)
-                res = {"trial_id": tid, "status": f"aborted:{exc.code}", "trajectory": {}, "request": {"duration_s": self.duration_s}}
+                res = {"trial_id": tid, "status": f"aborted:{exc.code}", "detail": str(exc), "trajectory": {},
+                       "request": {"duration_s": self.duration_s}}
             results.append(res)
         self.last_results = results
         m = metrics_batch(results)
@@ -294,8 +332,12 @@ class BenchEvaluator:
         status = np.array([status_code(r.get("status", "fault")) for r in results], dtype=int)
         costs = np.where(status == 0, costs, np.inf)
         metrics = {k: v for k, v in m.items() if k != "status"}
-        return _eval_result_cls()(costs, status, metrics,
-                                  {"bench_status": [r.get("status") for r in results]})
+        why = [str(r.get("status")) + (f" ({r['detail']})" if r.get("detail") and r.get("status") != "ok" else "")
+               for r in results]
+        for w, c in zip(why, costs):
+            if not np.isfinite(c):
+                log.warning("bench trial failed: %s", w)
+        return _eval_result_cls()(costs, status, metrics, {"bench_status": why})
 
     def _run(self, trial_id: str, gains: Mapping[str, float]) -> dict[str, Any]:
         return self.client.run_trial(trial_id, gains, self.profile, self.duration_s)

@@ -63,7 +63,7 @@ MAX_PROFILE_POINTS = 1000
 TRIAL_ID_RE = re.compile(r"^[A-Za-z0-9_.:\-]{1,128}$")
 REQUEST_TYPES = ("run", "result", "heartbeat", "status", "reset", "abort")
 ERROR_CODES = ("malformed", "schema", "version", "unauthorised", "replay", "oversized", "busy",
-               "fault", "conflict", "limit", "unknown_trial", "internal")
+               "fault", "conflict", "limit", "unknown_trial", "internal", "timeout")
 _HEADER = struct.Struct(">I")
 
 
@@ -78,8 +78,14 @@ class ProtocolError(Exception):
         Human-readable reason (logged by the server, returned to the client).
     """
 
+    #: Longest message kept (a hostile frame must not be echoed back or logged in full).
+    MAX_MESSAGE = 300
+
     def __init__(self, code: str, message: str):
         self.code = code
+        message = str(message)
+        if len(message) > self.MAX_MESSAGE:
+            message = message[:self.MAX_MESSAGE - 20] + f"... ({len(message)} chars)"
         self.message = message
         super().__init__(f"{code}: {message}")
 
@@ -123,6 +129,8 @@ def decode_json(data: bytes) -> dict[str, Any]:
         obj = json.loads(data.decode("utf-8"), parse_constant=bad_constant)
     except (UnicodeDecodeError, ValueError) as exc:
         raise ProtocolError("malformed", f"not JSON: {exc}") from None
+    except RecursionError:  # a deeply nested frame: json's recursion limit, not a server failure
+        raise ProtocolError("malformed", "JSON nested too deeply") from None
     if not isinstance(obj, dict):
         raise ProtocolError("malformed", f"a JSON object expected, got {type(obj).__name__}")
     return obj
@@ -199,9 +207,11 @@ def validate(obj: Any, schema: Mapping[str, Field], where: str = "", allow_extra
             continue
         f.validate(where + name, obj[name])
     if not allow_extra:
-        extra = set(obj) - set(schema)
+        extra = [k for k in obj if k not in schema]
         if extra:
-            raise ProtocolError("schema", f"unknown field(s) {sorted(extra)} in {where or 'message'}")
+            shown = ", ".join(repr(str(k)[:40]) for k in extra[:5])
+            more = f" and {len(extra) - 5} more" if len(extra) > 5 else ""
+            raise ProtocolError("schema", f"unknown field(s) {shown}{more} in {where or 'message'}")
 
 
 def _check_trial_id(v: str) -> str | None:

@@ -16,7 +16,13 @@ key                    meaning                                                de
 ``sensor_timeout_s``   age of the newest sample that trips the stall          0.2 (6 frames at 30 Hz)
                        watchdog (vent, latched fault)
 ``client_timeout_s``   wall seconds without any request during an             3
-                       experiment: abort and vent (not latched)
+                       experiment: with ``on_client_stall = "abort"``
+                       abort and vent (not latched)
+``on_client_stall``    ``"finish"``: a silent client does not stop the        ``"finish"``
+                       experiment (it ends at its duration within every
+                       limit; its result is answered when the client
+                       returns, not run again); ``"abort"``: abort, vent,
+                       run again when asked
 ``reset_min_s``        minimum vent time after an experiment                  2 (the thesis's reset)
 ``reset_max_s``        at-rest check gives up: latched fault                  10
 ``rest_band``          at rest: measured range over ``rest_window_s`` below   step/50
@@ -50,7 +56,7 @@ LATCHABLE = ("sensor_stall", "sensor_invalid", "driver", "not_at_rest", "range",
 _KEYS = {"kp_max", "ki_max", "kd_max", "duty_max", "y_min", "y_max", "max_duration_s", "sensor_timeout_s",
          "client_timeout_s", "reset_min_s", "reset_max_s", "rest_band", "rest_window_s", "on_abort", "latch_on",
          "good_kp", "good_ki", "good_kd", "virtual", "beaglebone", "state_dir", "rate_hz", "max_frame_bytes",
-         "max_connections",
+         "max_connections", "frame_timeout_s", "idle_timeout_s", "on_client_stall",
          "invalid_ticks"}
 
 
@@ -75,6 +81,7 @@ class BenchLimits:
     latch_on: tuple[str, ...] = ("sensor_stall", "sensor_invalid", "driver", "not_at_rest")
     good_gains: dict[str, float] = field(default_factory=dict)
     invalid_ticks: int = 3
+    on_client_stall: str = "finish"
 
     @classmethod
     def from_params(cls, params: Any) -> "BenchLimits":
@@ -111,7 +118,10 @@ class BenchLimits:
             rest_band=num("rest_band", step / 50, positive=True), rest_window_s=num("rest_window_s", 0.5, positive=True),
             on_abort=b.get("on_abort", "vent"), latch_on=tuple(b.get("latch_on", cls.latch_on)), good_gains=good,
             invalid_ticks=int(num("invalid_ticks", 3, lo=1)),
+            on_client_stall=b.get("on_client_stall", "finish"),
         )
+        if lim.on_client_stall not in ("finish", "abort"):
+            raise ConfigError("bench.on_client_stall", lim.on_client_stall, "'finish' or 'abort'")
         if lim.duty_max > 1.0:
             raise ConfigError("bench.duty_max", lim.duty_max, "a duty in [0, 1]")
         if lim.on_abort not in ("vent", "hold"):
@@ -137,6 +147,18 @@ class BenchLimits:
             if not (self.y_min <= v <= self.y_max):
                 return "setpoint_range"
         return None
+
+    def explain_request(self, body: Mapping[str, Any], reason: str) -> str:
+        """One line: why :meth:`check_request` refused ``body`` with ``reason``."""
+        if reason == "gain_limit":
+            over = [f"{k} = {body['gains'][k]:g} > bench.{k}_max = {getattr(self, f'{k}_max'):g}"
+                    for k in ("kp", "ki", "kd") if body["gains"][k] > getattr(self, f"{k}_max")]
+            return "; ".join(over)
+        if reason == "duration":
+            return f"duration {body['duration_s']:g} s > bench.max_duration_s = {self.max_duration_s:g} s"
+        if reason == "setpoint_range":
+            return f"set-point outside [{self.y_min:g}, {self.y_max:g}] (bench.y_min, bench.y_max)"
+        return reason
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (for ``status`` replies and logs)."""

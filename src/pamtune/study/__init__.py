@@ -21,10 +21,10 @@ from __future__ import annotations
 
 from .evaluator import EvalResult, Evaluator, NoiseSpec, SimEvaluator, seed_from_id
 from .result import THESIS_GAINS, TuneResult
-from .runner import (DEFAULT_BOUNDS, Study, StudyMismatchError, default_study_name, parse_bounds,
+from .runner import (DEFAULT_BOUNDS, Study, StudyFailedError, StudyMismatchError, default_study_name, parse_bounds,
                      trial_id_for, tune)
 from .storage import StudyStore, open_storage, storage_url
 
-__all__ = ["tune", "Study", "StudyMismatchError", "TuneResult", "Evaluator", "EvalResult", "SimEvaluator",
+__all__ = ["tune", "Study", "StudyMismatchError", "StudyFailedError", "TuneResult", "Evaluator", "EvalResult", "SimEvaluator",
            "NoiseSpec", "seed_from_id", "THESIS_GAINS", "DEFAULT_BOUNDS", "default_study_name",
            "parse_bounds", "trial_id_for", "StudyStore", "open_storage", "storage_url"]
