@@ -42,13 +42,25 @@ START_PHASES = {"on": 1, "off": 0}
 
 @physics_inline
 def _actuate_phase(u, pwm_q_fill, pwm_on_fill, pwm_q_exh, pwm_on_exh, a_fill, a_exh, pwm_frequency_hz, valve_k,
-                   valve_kbar, pwm_start_phase, dt):
-    """PWM of both valves and their openings over one step (see the module docstring)."""
-    duty_f = u if u > 0.0 else 0.0
-    duty_e = -u if u < 0.0 else 0.0
+                   valve_kbar, pwm_idle_q, pwm_idle_on, pwm_start_phase, dt):
+    """PWM of both valves and their openings over one step (see the module docstring).
+
+    Only the valve on the side of ``sign(u)`` modulates; the other one's duty is 0, and
+    :func:`pamtune.models.pwm.pwm_step` at duty 0 returns a state that does not depend on its
+    input state (checked per instance in :func:`pack`: ``pwm_idle_q``, ``pwm_idle_on``, mean 0).
+    So one PWM step per lane is computed instead of two, with identical results.
+    """
+    fill = u > 0.0
+    duty = u if fill else (-u if u < 0.0 else 0.0)
     on_idle = 1.0 * pwm_start_phase
-    qf, onf, mean_f = pwm_step(pwm_q_fill, pwm_on_fill, duty_f, pwm_frequency_hz, dt, on_idle)
-    qe, one, mean_e = pwm_step(pwm_q_exh, pwm_on_exh, duty_e, pwm_frequency_hz, dt, on_idle)
+    q1, on1, mean1 = pwm_step(pwm_q_fill if fill else pwm_q_exh, pwm_on_fill if fill else pwm_on_exh, duty,
+                              pwm_frequency_hz, dt, on_idle)
+    qf = q1 if fill else pwm_idle_q
+    onf = on1 if fill else pwm_idle_on
+    mean_f = mean1 if fill else 0.0
+    qe = pwm_idle_q if fill else q1
+    one = pwm_idle_on if fill else on1
+    mean_e = 0.0 if fill else mean1
     af_end, af = valve_opening_step(a_fill, mean_f, valve_k, valve_kbar)
     ae_end, ae = valve_opening_step(a_exh, mean_e, valve_k, valve_kbar)
     return qf, onf, qe, one, af_end, ae_end, af, ae
@@ -142,6 +154,20 @@ def pack(params: Mapping[str, Any], inputs: Mapping[str, Any] | None, n: int | N
         on0 = float(START_PHASES[params["pwm.start_phase"]])
         vals["init_pwm_on_fill"] = np.full(n, on0)
         vals["init_pwm_on_exh"] = np.full(n, on0)
+        # the state of a PWM capacitor at duty 0, from the model itself (see _actuate_phase)
+        f = P[:, KERNEL_INDEX["pwm.frequency_hz"]]
+        iq = np.empty(n)
+        ion = np.empty(n)
+        for fv in np.unique(f):
+            a = pwm_step(0.0, on0, 0.0, float(fv), dt, on0)
+            b = pwm_step(0.5, 1.0 - on0, 0.0, float(fv), dt, on0)
+            if a != b or a[2] != 0.0:  # pragma: no cover - the PWM model changed: the shortcut is invalid
+                raise RuntimeError("pamtune.models.pwm.pwm_step at duty 0 now depends on its state; "
+                                   "pamtune.plants.valves._actuate_phase must compute both valves")
+            sel = f == fv
+            iq[sel], ion[sel] = a[0], a[1]
+        vals["pwm_idle_q"] = iq
+        vals["pwm_idle_on"] = ion
     return vals, n
 
 
@@ -154,7 +180,7 @@ PLANT = Plant(
     memory=("pwm_q_fill", "pwm_on_fill", "pwm_q_exh", "pwm_on_exh", "a_fill", "a_exh"),
     inputs=("fill_opening", "exhaust_opening"),
     outputs=("tension_n", "pressure_gauge_pa"),
-    derived=tuple(DERIVED_NAMES) + ("valve_k", "valve_kbar"),
+    derived=tuple(DERIVED_NAMES) + ("valve_k", "valve_kbar") + (("pwm_idle_q", "pwm_idle_on") if _PWM_PHASE else ()),
     rhs=rhs, actuate=actuate, measure=measure, valid=valid,
     switches={"valve.law": LAWS, **({"pwm.start_phase": START_PHASES} if _PWM_PHASE else {})},
     peak=("pressure_gauge_pa", "max_pressure_pa"),

@@ -73,7 +73,7 @@ _FASTMATH = {"contract", "arcp", "nsz", "afn", "reassoc"}
 L1_BUDGET = 24 * 1024
 WIDTHS = (8, 16, 32, 64)
 _METRIC_ROWS = ["u", "integ", "dprev", "eprev", "yprev", "ymeas", "iae", "itae", "ise", "t98", "t10", "t90", "tlast",
-                "tset", "os", "peak", "tpeak", "pmax", "status", "active", "tend", "y0", "step", "dir"]
+                "tset", "os", "peak", "tpeak", "pmax", "status", "active", "tend", "y0", "step", "dir", "dirstep"]
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -262,6 +262,7 @@ class _Gen:
         e(f"stp = abs(W[{H['sp']}, i] - y0)", 3)
         e(f"W[{R('s:step')}, i] = stp if stp > 0.0 else 1.0", 3)
         e(f"W[{R('s:dir')}, i] = 1.0 if W[{H['sp']}, i] >= y0 else -1.0", 3)
+        e(f"W[{R('s:dirstep')}, i] = W[{R('s:dir')}, i] / W[{R('s:step')}, i]", 3)
         e(f"W[{R('s:active')}, i] = 1.0", 3)
         for m in ("t98", "t10", "t90", "tlast"):
             e(f"W[{R('s:' + m)}, i] = -1.0", 3)
@@ -279,38 +280,15 @@ class _Gen:
         e("if any_noise:", 4)
         e("for i in range(WIDTH):", 5)
         e(f"noise[i] = normal(Rng, i, W[{H['noise']}, i]) if W[{H['noise']}, i] > 0.0 else 0.0", 6)
-        e("first = step == 0", 4)
         e("old = pos + 1", 4)
         e("if old >= nbuf:", 4)
         e("old = 0", 5)
-        e("for i in range(WIDTH):", 4)
-        e(f"y0 = W[{R('s:y0')}, i]", 5)
-        e(f"spf = W[{H['sp']}, i]", 5)
-        e(f"sp = spf if t >= W[{H['tstep']}, i] else y0", 5)
-        e(f"buf[pos, i] = measure({self.bind('measure', env)})", 5)
-        e("y = buf[old, i] + noise[i]", 5)
-        e(f"quant = W[{H['quant']}, i]", 5)
-        e("yq = quant * math.floor(y / quant + 0.5)", 5)
-        e("y = yq if quant > 0.0 else y", 5)
-        e("e = sp - y", 5)
-        if _PID_NEW:   # with set-point weighting and a derivative filter (issue 10)
-            e(f"ep = W[{H['b']}, i] * sp - y", 5)
-            e(f"u, integ, dnew = pid_update(e, ep, y, W[{R('s:eprev')}, i], W[{R('s:yprev')}, i], W[{R('s:integ')}, i], "
-              f"W[{R('s:dprev')}, i], Ts, W[{H['kp']}, i], W[{H['ki']}, i], W[{H['kd']}, i], W[{H['tf']}, i], "
-              f"W[{H['ulim']}, i], {self.aw}, {self.dmeas}, first, {self.corr})", 5)
-            e(f"W[{R('s:dprev')}, i] = dnew", 5)
-        else:
-            e(f"u, integ = pid_update(e, y, W[{R('s:eprev')}, i], W[{R('s:yprev')}, i], W[{R('s:integ')}, i], Ts, "
-              f"W[{H['kp']}, i], W[{H['ki']}, i], W[{H['kd']}, i], W[{H['ulim']}, i], {self.aw}, {self.dmeas}, first, "
-              f"{self.corr})", 5)
-        e(f"W[{R('s:integ')}, i] = integ; W[{R('s:eprev')}, i] = e; W[{R('s:yprev')}, i] = y", 5)
-        e(f"W[{R('s:ymeas')}, i] = y; W[{R('s:u')}, i] = u", 5)
-        if nd:
-            e("cbuf[cpos, i] = u", 5)
-            for j in range(nd):
-                e(f"back = cpos - int(W[{R(f'p:udelay_{j}')}, i])", 5)
-                e("back = back + ncbuf if back < 0 else back", 5)
-                e(f"W[{R(f's:ud{j}')}, i] = cbuf[back, i]", 5)
+        # four copies of the lane loop, so that no per-lane branch remains in any of them: the first
+        # sample (no derivative history) or not, and a plain sensor (no dead time, no noise) or not
+        e("plain = (nbuf == 1) and not any_noise", 4)
+        for k, (first, plain) in enumerate(((True, True), (True, False), (False, True), (False, False))):
+            e(("if" if k == 0 else "elif") + f" (step == 0) == {first} and plain == {plain}:", 4)
+            self.controller_loop(first, plain, env, H, nd, 5)
         e("pos = old", 4)
         e("cpos = cpos + 1 if cpos + 1 < ncbuf else 0", 4)
         # ---- actuation + plant
@@ -403,7 +381,7 @@ class _Gen:
         e("stepped = ok & (t_new >= tst)", 4)
         e("tr = t_new - tst", 4)
         e(f"direction = W[{R('s:dir')}, i]; stp = W[{R('s:step')}, i]", 4)
-        e("prog = direction * (y - y0) / stp", 4)
+        e(f"prog = (y - y0) * W[{R('s:dirstep')}, i]", 4)
         for m, lev in (("t10", 0.1), ("t90", 0.9), ("t98", 0.98)):
             e(f"tm = W[{R('s:' + m)}, i]", 4)
             e(f"W[{R('s:' + m)}, i] = tr if (stepped & (prog >= {lev}) & (tm < 0.0)) else tm", 4)
@@ -469,6 +447,43 @@ class _Gen:
         e(f"out[o, {O['y0']}] = W[{R('s:y0')}, i]", 3)
         e(f"out[o, {O['max_pressure_pa']}] = W[{R('s:pmax')}, i]", 3)
         return "\n".join(self.lines) + "\n"
+
+    def controller_loop(self, first: bool, plain: bool, env, H, nd: int, ind: int) -> None:
+        """One copy of the controller lane loop (``first`` and ``plain`` are compile-time)."""
+        e = self.emit
+        R = self.r
+        b = ind - 4
+        e("for i in range(WIDTH):", b + 4)
+        e(f"y0 = W[{R('s:y0')}, i]", b + 5)
+        e(f"spf = W[{H['sp']}, i]", b + 5)
+        e(f"sp = spf if t >= W[{H['tstep']}, i] else y0", b + 5)
+        if plain:
+            e(f"y = measure({self.bind('measure', env)})", b + 5)
+        else:
+            e(f"buf[pos, i] = measure({self.bind('measure', env)})", b + 5)
+            e("y = buf[old, i] + noise[i]", b + 5)
+        e(f"quant = W[{H['quant']}, i]", b + 5)
+        e("yq = quant * math.floor(y / quant + 0.5)", b + 5)
+        e("y = yq if quant > 0.0 else y", b + 5)
+        e("e = sp - y", b + 5)
+        if _PID_NEW:   # with set-point weighting and a derivative filter (issue 10)
+            e(f"ep = W[{H['b']}, i] * sp - y", b + 5)
+            e(f"u, integ, dnew = pid_update(e, ep, y, W[{R('s:eprev')}, i], W[{R('s:yprev')}, i], W[{R('s:integ')}, i], "
+              f"W[{R('s:dprev')}, i], Ts, W[{H['kp']}, i], W[{H['ki']}, i], W[{H['kd']}, i], W[{H['tf']}, i], "
+              f"W[{H['ulim']}, i], {self.aw}, {self.dmeas}, {first}, {self.corr})", b + 5)
+            e(f"W[{R('s:dprev')}, i] = dnew", b + 5)
+        else:
+            e(f"u, integ = pid_update(e, y, W[{R('s:eprev')}, i], W[{R('s:yprev')}, i], W[{R('s:integ')}, i], Ts, "
+              f"W[{H['kp']}, i], W[{H['ki']}, i], W[{H['kd']}, i], W[{H['ulim']}, i], {self.aw}, {self.dmeas}, "
+              f"{first}, {self.corr})", b + 5)
+        e(f"W[{R('s:integ')}, i] = integ; W[{R('s:eprev')}, i] = e; W[{R('s:yprev')}, i] = y", b + 5)
+        e(f"W[{R('s:ymeas')}, i] = y; W[{R('s:u')}, i] = u", b + 5)
+        if nd:
+            e("cbuf[cpos, i] = u", b + 5)
+            for j in range(nd):
+                e(f"back = cpos - int(W[{R(f'p:udelay_{j}')}, i])", b + 5)
+                e("back = back + ncbuf if back < 0 else back", b + 5)
+                e(f"W[{R(f's:ud{j}')}, i] = cbuf[back, i]", b + 5)
 
     @property
     def signal_rows(self) -> list[str]:
@@ -706,13 +721,30 @@ __all__ = ["compile_plant", "run_compiled", "lane_values", "options", "choose_wi
            "STATUS_NAMES", "BASE_SIGNALS", "cache_dir", "Compiled"]
 
 
+def compiled_asm(c: Compiled) -> str:
+    """Assembly of the compiled block function. numba cannot show cached code, so a cached
+    dispatcher is compiled again without the cache (one compile)."""
+    import warnings
+
+    import numba
+
+    fn = c.fn
+    if getattr(fn, "_cache", None) is not None and type(fn._cache).__name__ != "NullCache":
+        fn = numba.njit(nogil=True, cache=False, fastmath=_FASTMATH, error_model="numpy")(c.fn.py_func)
+        for sig in c.fn.signatures:
+            fn.compile(sig)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return "\n".join(fn.inspect_asm().values())
+
+
 def vector_report(c: Compiled) -> dict[str, int]:
     """Count arithmetic instructions in the compiled machine code (numba's ``inspect_asm``):
     packed double on ymm/zmm registers (vectorised lanes: 4 or 8 per instruction) vs scalar
     double (``...sd``). The harness's lane loops are vectorised when the packed count is large."""
     import re
 
-    asm = "\n".join(c.fn.inspect_asm().values())
+    asm = compiled_asm(c)
     ops = r"(?:add|sub|mul|div|sqrt|max|min|fmadd\d*|fmsub\d*|fnmadd\d*|fnmsub\d*|blendv|cmp)"
     packed_y = len(re.findall(rf"\bv{ops}pd\s+[^\n]*%ymm", asm))
     packed_z = len(re.findall(rf"\bv{ops}pd\s+[^\n]*%zmm", asm))
