@@ -379,7 +379,7 @@ def read_recording(path: str | Path, spec: RecordingSpec) -> Recording:
         if len(bad) and not spec.cycle_rows:
             k = int(bad[0]) + 1
             raise DataError(f"{p}: line {rows[k]}, column {spec.columns['time'].column!r}: time "
-                            f"{raw['time'][k]!r} does not increase (previous {raw['time'][k - 1]!r})")
+                            f"{float(raw['time'][k])!r} does not increase (previous {float(raw['time'][k - 1])!r})")
         sig["time"] = t - t[0]
     else:
         sig["time"] = np.arange(n, dtype=float) * float(spec.sample_period_s)

@@ -199,10 +199,9 @@ def replay_regulator(rig: Rig, t: np.ndarray, u: np.ndarray, p0: float, staircas
     T = period or 0.0
     t_start = t[0] - T if staircase else t[0]
     tau = np.arange(t_start + dt, t[-1] + 1e-12 + dt * 0.5, dt)
-    u_up = _input_at(t, u, tau - g("regulator.up_dead_time_s"), staircase, T)
-    u_dn = _input_at(t, u, tau - g("regulator.down_dead_time_s"), staircase, T)
-    before = tau - g("regulator.up_dead_time_s") < t_start
-    u_up[before] = u[0] if staircase else u[0]
+    mid = tau - 0.5 * dt    # the command at the middle of each step, delayed
+    u_up = _input_at(t, u, mid - g("regulator.up_dead_time_s"), staircase, T)
+    u_dn = _input_at(t, u, mid - g("regulator.down_dead_time_s"), staircase, T)
     p = _regulator_loop(u_up, u_dn, float(p0), dt, g("regulator.dead_band_v"), g("regulator.gain_pa_per_v"),
                         g("regulator.p_max_pa"), g("regulator.up_tau_fast_s"), g("regulator.up_tau_slow_s"),
                         g("regulator.up_weight_fast"), g("regulator.down_tau_fast_s"),
