@@ -34,16 +34,19 @@ REGISTRY: dict[str, str] = {
     "ga": "ga:GeneticAlgorithm",
     "swoa-thesis": "swoa:SWOAThesis",
     "swoa": "swoa:SWOA",
+    "ncma": "ncma:NoisyCMA",
+    "ncma-swoa": "hybrid:CMAThenSWOA",
     "skopt": "peers:SkoptBO",
     "optuna-tpe": "peers:OptunaTPE",
     "optuna-gp": "peers:OptunaGP",
     "ng-tbpsa": "peers:NevergradTBPSA",
     "ng-ngopt": "peers:NevergradNGOpt",
     "cma": "peers:PyCMA",
+    "botorch": "peers:BoTorchBO",
 }
 
 #: Names whose implementation wraps a peer library.
-PEERS = ("skopt", "optuna-tpe", "optuna-gp", "ng-tbpsa", "ng-ngopt", "cma")
+PEERS = ("skopt", "optuna-tpe", "optuna-gp", "ng-tbpsa", "ng-ngopt", "cma", "botorch")
 
 
 def available(include_peers: bool = True) -> list[str]:

@@ -258,6 +258,8 @@ class PyCMA(Optimizer):
     def _setup(self) -> None:
         cma = _require("cma", self.name)
         self._cma = cma
+        # pycma needs d >= 2: a 1-D problem runs with one dummy coordinate that is never asked
+        self._cdim = max(2, self.dim)
         saved = np.random.get_state()
         try:
             np.random.seed((self.seed or 0) % (2 ** 32))
@@ -266,8 +268,8 @@ class PyCMA(Optimizer):
                 opts["popsize"] = int(self.options["popsize"])
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                self._es = cma.CMAEvolutionStrategy(np.full(self.dim, 0.5), float(self.options["sigma0"]), opts)
-            self._nh = (cma.NoiseHandler(self.dim, maxevals=[1, 1, int(self.options["max_reevals"])],
+                self._es = cma.CMAEvolutionStrategy(np.full(self._cdim, 0.5), float(self.options["sigma0"]), opts)
+            self._nh = (cma.NoiseHandler(self._cdim, maxevals=[1, 1, int(self.options["max_reevals"])],
                                          reevals=2 + self._es.popsize // 20,
                                          epsilon=0, parallel=True) if self.noisy else None)
             self._np_state = np.random.get_state()
@@ -302,7 +304,7 @@ class PyCMA(Optimizer):
         for _ in range(n):
             i, x = self._plan[self._cursor % len(self._plan)]
             self._cursor += 1
-            pts.append(x)
+            pts.append(x[: self.dim])
             tags.append((self.generation, self._stage, i))
         return np.asarray(pts), tags
 
@@ -357,5 +359,127 @@ class PyCMA(Optimizer):
     def _recommend_unit(self) -> np.ndarray:
         r = self._es.result
         if self.noisy or r.xbest is None:
-            return np.clip(np.asarray(r.xfavorite, dtype=float), 0.0, 1.0)
-        return np.clip(np.asarray(r.xbest, dtype=float), 0.0, 1.0)
+            return np.clip(np.asarray(r.xfavorite, dtype=float)[: self.dim], 0.0, 1.0)
+        return np.clip(np.asarray(r.xbest, dtype=float)[: self.dim], 0.0, 1.0)
+
+
+class BoTorchBO(Optimizer):
+    """Bayesian optimisation with BoTorch: a noisy GP and qLogNoisyExpectedImprovement.
+
+    Model: ``botorch.models.SingleTaskGP`` (Matérn-5/2 ARD, noise level learned: a *noisy* GP)
+    on the last ``max_points`` evaluations, inputs in the unit cube, outputs standardised
+    (BoTorch maximises: pamtune tells it ``-y``), fitted with ``fit_gpytorch_mll``.  Acquisition:
+    ``qLogNoisyExpectedImprovement`` (Ament et al. 2023) over the observed points, maximised with
+    ``optimize_acqf`` (``num_restarts`` starts from ``raw_samples`` quasi-random points);
+    ``ask(n)`` asks for a q-batch of ``n``.  The first ``n_initial_points`` points are a scrambled
+    Sobol sequence.  Recommendation: ``gp-posterior-mean`` = the evaluated point with the best
+    GP posterior mean (Ax's in-sample "best point" rule), under noise; ``argmin-observed``
+    otherwise.  Needs ``torch`` and ``botorch`` (``pip install 'pamtune[bo]'``); CPU, double
+    precision, one thread.  Cost per step grows as O(n^3) in the points used.
+    """
+
+    name = "botorch"
+    OPTIONS = {
+        "n_initial_points": OptionSpec(None, lambda v: v is None or pos_int(v), "None or an integer >= 1",
+                                       "Sobol points before the GP (None: max(5, 2d))"),
+        "max_points": OptionSpec(200, lambda v: pos_int(v) and v >= 5, "an integer >= 5",
+                                 "most recent evaluations the GP is fitted to"),
+        "num_restarts": OptionSpec(4, pos_int, "an integer >= 1", "optimize_acqf restarts"),
+        "raw_samples": OptionSpec(128, pos_int, "an integer >= 1", "optimize_acqf raw samples"),
+    }
+
+    def _setup(self) -> None:
+        if importlib.util.find_spec("torch") is None:
+            raise ConfigError("name", self.name, "an installed peer: 'botorch' needs PyTorch "
+                              "('torch') and 'botorch', not installed (pip install 'pamtune[bo]')")
+        _require("botorch", self.name, " (pip install 'pamtune[bo]')")
+        import torch
+
+        self._torch = torch
+        n0 = self.options["n_initial_points"]
+        self._n0 = int(n0) if n0 is not None else max(5, 2 * self.dim)
+        from scipy.stats import qmc
+
+        self._sobol = qmc.Sobol(self.dim, scramble=True, seed=self.seed)
+        self._n_sobol = 0
+        self._model = None
+        self._model_n = -1
+        self.recommendation_rule = "gp-posterior-mean" if self.noisy else "argmin-observed"
+
+    def _data(self) -> tuple[Any, Any, float, float]:
+        torch = self._torch
+        U, y = self.archive
+        U, y = U[-int(self.options["max_points"]):], as_finite_worst(y)[-int(self.options["max_points"]):]
+        mu, sd = float(y.mean()), float(y.std()) or 1.0
+        X = torch.tensor(U, dtype=torch.double)
+        Y = torch.tensor(-(y - mu) / sd, dtype=torch.double).unsqueeze(-1)
+        return X, Y, mu, sd
+
+    def _fit(self) -> Any:
+        if self._model is not None and self._model_n == self.n_told:
+            return self._model
+        torch = self._torch
+        from botorch.fit import fit_gpytorch_mll
+        from botorch.models import SingleTaskGP
+        from gpytorch.mlls import ExactMarginalLogLikelihood
+
+        X, Y, _, _ = self._data()
+        torch.manual_seed(self.seed or 0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            model = SingleTaskGP(X, Y)
+            mll = ExactMarginalLogLikelihood(model.likelihood, model)
+            try:
+                fit_gpytorch_mll(mll)
+            except Exception:  # a failed hyper-parameter fit keeps the initial hyper-parameters
+                pass
+        self._model, self._model_n = model, self.n_told
+        return model
+
+    def _ask(self, n: int) -> tuple[np.ndarray, list[Any]]:
+        torch = self._torch
+        if self.n_told < self._n0 or np.ptp(self.archive[1][np.isfinite(self.archive[1])]
+                                             if np.isfinite(self.archive[1]).any() else [0.0]) == 0:
+            U = self._sobol.random(n)
+            self._n_sobol += n
+            return U, [None] * n
+        from botorch.acquisition.logei import qLogNoisyExpectedImprovement
+        from botorch.optim import optimize_acqf
+
+        prev = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            model = self._fit()
+            X, _, _, _ = self._data()
+            torch.manual_seed((self.seed or 0) + self.n_told)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                acq = qLogNoisyExpectedImprovement(model, X_baseline=X, prune_baseline=True)
+                cand, _ = optimize_acqf(acq, bounds=torch.stack([torch.zeros(self.dim, dtype=torch.double),
+                                                                 torch.ones(self.dim, dtype=torch.double)]),
+                                        q=n, num_restarts=int(self.options["num_restarts"]),
+                                        raw_samples=int(self.options["raw_samples"]))
+        finally:
+            torch.set_num_threads(prev)
+        return cand.detach().numpy().astype(float), [None] * n
+
+    def _tell(self, U: np.ndarray, y: np.ndarray, tags: list[Any]) -> None:
+        self._model = None  # refitted lazily
+
+    def _recommend_unit(self) -> np.ndarray:
+        U, y = self.archive
+        if not self.noisy:
+            return U[int(np.argmin(y))]
+        if self.n_told < 3 or np.ptp(as_finite_worst(y)) == 0:
+            return best_mean(U, y)
+        torch = self._torch
+        prev = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            model = self._fit()
+            X, _, _, _ = self._data()
+            with torch.no_grad():
+                m = model.posterior(X).mean.squeeze(-1).numpy()
+        finally:
+            torch.set_num_threads(prev)
+        return X.numpy()[int(np.argmax(m))]  # the model is of -y: max mean = min expected y

@@ -191,6 +191,33 @@ def bootstrap_ci(samples: np.ndarray, stat: str = "median", n_boot: int = 2000,
     return v, lo, hi
 
 
+def split_variant(label: str) -> tuple[str, dict[str, Any]]:
+    """``"ncma:recommend=model/popsize_factor=3"`` -> ``("ncma", {"recommend": "model",
+    "popsize_factor": 3})``: a registered name with options, for development variants.  Values
+    are read as int, float, True/False/None, else kept as strings."""
+    if ":" not in label:
+        return label, {}
+    name, rest = label.split(":", 1)
+    opts: dict[str, Any] = {}
+    for part in rest.split("/"):
+        if not part.strip():
+            continue
+        if "=" not in part:
+            raise ConfigError("--algorithms", label, "NAME or NAME:opt=value/opt=value")
+        k, v = (t.strip() for t in part.split("=", 1))
+        val: Any = v
+        for conv in (int, float):
+            try:
+                val = conv(v)
+                break
+            except ValueError:
+                pass
+        if v in ("True", "False", "None"):
+            val = {"True": True, "False": False, "None": None}[v]
+        opts[k] = val
+    return name, opts
+
+
 def check_algorithms(algorithms: Sequence[str]) -> tuple[list[str], dict[str, str]]:
     """Split ``algorithms`` into runnable ones and those whose peer is not installed.
 
@@ -208,10 +235,11 @@ def check_algorithms(algorithms: Sequence[str]) -> tuple[list[str], dict[str, st
 
     ok, missing = [], {}
     for a in algorithms:
-        if a not in available():
+        name, opts = split_variant(a)
+        if name not in available():
             raise ConfigError("--algorithms", a, "comma-separated names from " + ", ".join(available()))
         try:
-            make(a, bounds=[(0.0, 1.0), (0.0, 1.0)], seed=0, noisy=True, budget=10)
+            make(name, bounds=[(0.0, 1.0), (0.0, 1.0)], seed=0, noisy=True, budget=10, **opts)
         except ConfigError as exc:
             if exc.field == "name":
                 missing[a] = f"{NOT_INSTALLED_HINT}: {exc.allowed}"
@@ -257,9 +285,11 @@ def run_one_bbob(algorithm: str, fid: int, instance: int, dim: int, budget_mult:
     """
     from . import make
 
+    name, opts = split_variant(algorithm)
+    opts.update(options or {})
     budget = int(budget_mult) * int(dim)
     prob = BBOBNoisy(fid, instance, dim, noise_seed=[seed, fid, instance, dim])
-    opt = make(algorithm, bounds=prob.bounds, seed=seed, noisy=True, budget=budget, **(options or {}))
+    opt = make(name, bounds=prob.bounds, seed=seed, noisy=True, budget=budget, **opts)
     cps = checkpoints_bbob(budget, dim)
     n, ci, t_opt, t_rec = 0, 0, 0.0, 0.0
     regrets: list[float] = []
