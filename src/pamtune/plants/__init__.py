@@ -74,18 +74,30 @@ def get(name: str | Plant) -> Plant:
     return _REGISTRY[name]
 
 
+def _set_dirs() -> list[Any]:
+    """Where shipped parameter sets live: ``pamtune/data/params`` (classic schema, and plant sets
+    once ``pamtune.params`` reads them) and ``pamtune/plants/sets`` (plant sets)."""
+    return [resources.files("pamtune.data") / "params", resources.files("pamtune.plants") / "sets"]
+
+
+def _shipped_files() -> dict[str, Any]:
+    out = {}
+    for d in _set_dirs():
+        if d.is_dir():
+            for p in d.iterdir():
+                if p.name.endswith(".toml"):
+                    out.setdefault(p.name[:-5], p)
+    return out
+
+
 def _shipped_sets() -> dict[str, str]:
     """Shipped parameter-set name -> plant name."""
-    d = resources.files("pamtune.data") / "params"
     out = {}
-    for p in d.iterdir():
-        if p.name.endswith(".toml"):
-            nm = p.name[:-5]
-            if nm in _CLASSIC_SETS:
-                out[nm] = "pam-valves"
-            else:
-                doc = tomllib.loads(p.read_text())
-                out[nm] = doc.get("plant", "pam-valves")
+    for nm, p in _shipped_files().items():
+        if nm in _CLASSIC_SETS:
+            out[nm] = "pam-valves"
+        else:
+            out[nm] = tomllib.loads(p.read_text()).get("plant", "pam-valves")
     return out
 
 
@@ -124,7 +136,7 @@ def load(name_or_path: str | Path | PlantParams | Any, overrides: Mapping[str, A
     if text in sets:
         if sets[text] == "pam-valves":
             return load_params(text, overrides)
-        res = resources.files("pamtune.data") / "params" / f"{text}.toml"
+        res = _shipped_files()[text]
         doc, source, label = tomllib.loads(res.read_text()), f"<{text}>", text
     else:
         path = Path(text)
@@ -389,7 +401,8 @@ class PlantEvaluator:
 def default_bounds(params: Any) -> dict[str, tuple[float, float]]:
     """Gain bounds of a set: its ``[tune] bounds`` table if it has one, else 0 .. 10x its gains."""
     p = load(params)
-    tb = getattr(p, "extra", {}).get("tune", {}).get("bounds")
+    extra = getattr(p, "extra", {})
+    tb = extra.get("tuning", {}).get("bounds") or extra.get("tune", {}).get("bounds")
     if isinstance(tb, Mapping):
         return {k: (float(v[0]), float(v[1])) for k, v in tb.items()}
     out = {}
