@@ -461,7 +461,10 @@ def test_sensor_stall_watchdog_vents_and_latches(tmp_path, cleanup):
 
 
 def test_client_stall_aborts_and_rerun_on_request(tmp_path, cleanup):
+    """With ``on_client_stall = "abort"`` a silent client's experiment is aborted and vented, and
+    runs again when asked (the default, ``"finish"``, is tested in test_bench_faults.py)."""
     cfg = write_config(tmp_path, duration=30.0, client_timeout=0.5)
+    cfg.write_text(cfg.read_text().replace("[bench.virtual]", 'on_client_stall = "abort"\n[bench.virtual]'))
     state = tmp_path / "state"
     srv = start(cleanup, cfg, state, 0, factor=2.0)
     c = BenchClient(srv.url, timeout_s=2.0)

@@ -165,7 +165,7 @@ class BenchClient:
                 wait = min(self.max_backoff_s, 0.05 * 2 ** (attempt - 1))
                 what = _describe(last_err)
                 if attempt == 1:  # say once what is happening (a restart of the server, a lossy link)
-                    log.warning("bench %s: %s; retrying (up to %d times, about %.0f s)", self.url, what,
+                    log.warning("bench %s: %s; retrying (up to %d times, at most about %.0f s)", self.url, what,
                                 self.retries, self._budget_s())
                 else:
                     log.info("bench %s: %s; retry %d/%d in %.2f s", self.url, what, attempt, self.retries, wait)

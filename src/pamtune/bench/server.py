@@ -385,6 +385,29 @@ class Experiment:
         return float(v)
 
 
+def _bind_error(exc: OSError, host: str, port: int) -> ConfigError:
+    import errno
+    if exc.errno == errno.EADDRINUSE:
+        return ConfigError("--port", port, f"a port nothing else listens on ({host}:{port} is in use; "
+                           "--port 0 picks a free one)")
+    if exc.errno == errno.EACCES:
+        return ConfigError("--port", port, "a port >= 1024 (lower ports need privileges)")
+    return ConfigError("--host", host, f"an address of this machine to listen on ({exc.strerror or exc})")
+
+
+def check_address(host: str, port: int) -> None:
+    """Raise the :class:`ConfigError` that listening on ``host:port`` would give (checked before
+    a slow start-up; the server binds again itself)."""
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise ConfigError("--port", port, "a TCP port 0-65535 (0: a free one)")
+    try:
+        with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            probe.bind((host, port))
+    except OSError as exc:  # includes socket.gaierror
+        raise _bind_error(exc, host, port) from None
+
+
 class _Conn:
     """One client connection: its socket, whether it has authenticated, what it is doing."""
 
@@ -565,11 +588,12 @@ class BenchServer:
                 self.results[rec["trial_id"]] = rec["result"]
                 self._stage.pop(rec["trial_id"], None)
 
-    def _journal_failed(self, exc: OSError) -> None:
+    def _journal_failed(self, exc: OSError, where: Path | None = None) -> None:
         """The journal (or the nonce store) cannot be written: latch a fault at the next tick.
 
         Results that are not durable are never answered; clients polling them get ``fault``."""
-        msg = f"journal: {exc.strerror or exc} ({getattr(exc, 'filename', None) or self.state_dir})"
+        where = getattr(exc, "filename", None) or where or (self.state_dir / "journal.jsonl")
+        msg = f"journal: {exc.strerror or exc} ({where})"
         with self.lock:
             self.journal_error = msg
         log.error("bench: %s; latching a fault (free space / fix the disk, then 'pamtune bench reset')", msg)
@@ -599,13 +623,7 @@ class BenchServer:
         try:
             return TCP((host, int(port)), Handler)
         except OSError as exc:
-            import errno
-            if exc.errno == errno.EADDRINUSE:
-                raise ConfigError("--port", port, f"a port nothing else listens on ({host}:{port} is in use; "
-                                  "--port 0 picks a free one)") from None
-            if exc.errno == errno.EACCES:
-                raise ConfigError("--port", port, "a port >= 1024 (lower ports need privileges)") from None
-            raise ConfigError("--host", host, f"an address of this machine to listen on ({exc.strerror or exc})") from None
+            raise _bind_error(exc, host, port) from None
 
     # connections: admission with eviction, bounded frame time -----------------------------------
     def _admit(self, sock: socket.socket, peer: Any) -> "_Conn | None":
@@ -763,7 +781,7 @@ class BenchServer:
             self.nonces.add(nonce, ts)
         except OSError as exc:
             if self.journal_error is None:
-                self._journal_failed(exc)
+                self._journal_failed(exc, self.nonces.path)
             raise pr.ProtocolError("fault", f"the nonce store cannot be written ({exc.strerror or exc}); "
                                    "request not acted on") from None
 
@@ -1207,4 +1225,5 @@ def read_secret(path: str | os.PathLike) -> bytes:
     return data
 
 
-__all__ = ["BenchServer", "OfflineBench", "Clock", "Journal", "TICK_FIELDS", "read_secret"]
+__all__ = ["BenchServer", "OfflineBench", "Clock", "Journal", "NonceStore", "TICK_FIELDS", "read_secret",
+           "check_address"]

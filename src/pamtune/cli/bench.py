@@ -59,10 +59,11 @@ def run_serve(args: argparse.Namespace) -> int:
 
     from ..params import load_params
     from ..bench.drivers import VirtualDriver, make_driver
-    from ..bench.server import BenchServer, read_secret
+    from ..bench.server import BenchServer, check_address, read_secret
 
     logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.WARNING),
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    check_address(args.host, args.port)  # a bad or busy port: one line before any slow start-up
     params = load_params(args.config)
     secret = read_secret(args.secret_file) if args.secret_file else None
     driver = VirtualDriver(params, seed=args.seed) if args.driver == "virtual" else make_driver(args.driver, params)
