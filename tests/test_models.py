@@ -99,7 +99,7 @@ def test_pwm_duty_cycle_and_frequency():
             q, on, ons, mean, switches = 0.0, 1.0, 0, 0.0, 0
             nsteps = int(round(1.0 / step))
             for _ in range(nsteps):
-                q, new, m = pwm.pwm_step(q, on, duty, f, step)
+                q, new, m = pwm.pwm_step(q, on, duty, f, step, 0.0)
                 switches += new != on
                 on = new
                 ons += on
@@ -108,10 +108,12 @@ def test_pwm_duty_cycle_and_frequency():
             assert switches / 2 == pytest.approx(f, abs=1.5)
             assert ons / nsteps == pytest.approx(duty, abs=0.08 if step > dt else 2e-3)
     # a toggle half-way through a step: the mean output over the step is one half
-    q, on, m = pwm.pwm_step(0.9, 1.0, 0.5, 100.0, 1e-3)   # rate 200/s: full after 0.5 ms of 1 ms
+    q, on, m = pwm.pwm_step(0.9, 1.0, 0.5, 100.0, 1e-3, 0.0)   # rate 200/s: full after 0.5 ms of 1 ms
     assert on == 0.0 and m == pytest.approx(0.5) and q == pytest.approx(0.1)
-    assert pwm.pwm_step(0.3, 1.0, 0.0, f, dt) == (0.0, 0.0, 0.0)
-    assert pwm.pwm_step(0.3, 0.0, 1.0, f, dt) == (0.0, 1.0, 1.0)
+    assert pwm.pwm_step(0.3, 1.0, 0.0, f, dt, 0.0) == (0.0, 0.0, 0.0)
+    assert pwm.pwm_step(0.3, 0.0, 1.0, f, dt, 0.0) == (0.0, 1.0, 1.0)
+    assert pwm.pwm_step(0.3, 0.0, 1.0, f, dt, 1.0) == (0.0, 1.0, 1.0)
+    assert pwm.pwm_step(0.3, 0.0, 0.0, f, dt, 1.0) == (0.0, 1.0, 0.0)   # idle: off, waiting in the on-phase
 
 
 def test_valve_opening_first_order_exact():

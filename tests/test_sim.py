@@ -17,7 +17,8 @@ GAINS = dict(kp=np.array([778.2, 1690.7, 384.7, 3000.0, 50.0]), ki=np.array([33.
 
 def test_numba_equals_reference_on_every_switch():
     # two configurations cover every switch (each distinct one costs a kernel compile)
-    cases = [dict(inputs={"sensor.noise_std": 2e-4}),
+    cases = [dict(inputs={"sensor.noise_std": 2e-4, "controller.derivative_filter_s": [0.0, 1e-3, 5e-3, 0.0, 2e-2],
+                          "controller.setpoint_weight": [1.0, 0.5, 1.0, 0.2, 0.9]}),
              dict(method="rk4", params={"valve.law": "empirical", "controller.correction": "exp",
                                         "controller.rate_hz": 30.0, "sensor.delay_s": 0.066,
                                         "controller.derivative": "measurement", "controller.anti_windup": "none"})]
@@ -103,8 +104,10 @@ def test_fill_phase_matches_independent_ode_solution(method, dt, tol):
 def test_step_size_convergence():
     """With the controller at a fixed 10 kHz, the plant converges as dt shrinks: RK4 at 1e-4 s is
     within 0.5 % of RK4 at 1e-5 s in IAE, and the thesis's Euler at 1e-4 s within 3 %, its error
-    about halving with the step (first order). docs/simulator.md has the full study."""
-    p = pamtune.load_params("thesis-table1", {"controller.rate_hz": 10000.0})
+    about halving with the step (first order). With the PWM starting in its off-phase: with the
+    on-phase first (the default) the closed loop's limit cycle is chaotic and its IAE converges
+    only in the mean (docs/simulator.md has the full study, benchmarks/bench_convergence.py)."""
+    p = pamtune.load_params("thesis-table1", {"controller.rate_hz": 10000.0, "pwm.start_phase": "off"})
     kw = dict(kp=GAINS["kp"][:4], ki=GAINS["ki"][:4], kd=GAINS["kd"][:4], duration_s=1.0)
     ref = simulate_batch(p, method="rk4", dt_s=1e-5, **kw).iae
     rk = simulate_batch(p, method="rk4", dt_s=1e-4, **kw).iae

@@ -8,6 +8,9 @@ controller's own sample rate with the measured sample interval ``dt``. Options:
 * anti-windup by clamping (conditional integration): the integral is frozen while the output is
   saturated and the error would drive it further into saturation;
 * derivative on the error (eq. 6.12, default) or on the measurement (no set-point kick);
+* an optional first-order derivative filter (time constant ``controller.derivative_filter_s``,
+  0 = none, the default) and set-point weighting of the proportional term
+  (``controller.setpoint_weight`` b, default 1), both per instance like the gains;
 * the thesis's exponential correction (eq. 6.14, ``u_c = e^{u_PID}``). As printed, ``e^u`` is
   always positive and equals 1 at ``u = 0``, so it cannot command the exhaust valve nor rest at
   zero flow. pamtune reads it as ``u_c = e^{u} - 1``: zero at zero, the exponential shape the
@@ -38,21 +41,31 @@ def correction(u, mode):
 
 
 @physics
-def pid_update(e, y, e_prev, y_prev, integ, dt, kp, ki, kd, u_lim, anti_windup, d_on_meas, first, corr):
+def pid_update(e, ep, y, e_prev, y_prev, integ, d_prev, dt, kp, ki, kd, tf, u_lim, anti_windup, d_on_meas, first,
+               corr):
     """One PID sample.
+
+    ``u = kp ep + ki integral(e) + kd D`` with ``ep = b sp - y`` (set-point weighting; ``ep = e``
+    at ``b = 1``) and ``D`` the derivative of the error (or of ``-y``), filtered by
+    ``1 / (1 + tf s)`` discretised by backward Euler: ``D_k = a D_{k-1} + (1 - a) (x_k - x_{k-1})/dt``
+    with ``a = tf / (tf + dt)``. ``tf = 0`` is the unfiltered derivative of eq. 6.12, exactly.
 
     Parameters
     ----------
-    e, y : float
-        Current error ``sp - y`` and measurement.
+    e, ep, y : float
+        Current error ``sp - y``, proportional error ``b sp - y`` and measurement.
     e_prev, y_prev : float
         Error and measurement at the previous sample.
     integ : float
         Integral of the error so far.
+    d_prev : float
+        Filtered derivative at the previous sample (0 before the first).
     dt : float
         Time since the previous sample [s] (measured on the bench).
     kp, ki, kd : float
         Gains.
+    tf : float
+        Derivative filter time constant [s] (0 = unfiltered).
     u_lim : float
         Output saturation (``|u| <= u_lim``).
     anti_windup : bool
@@ -66,23 +79,25 @@ def pid_update(e, y, e_prev, y_prev, integ, dt, kp, ki, kd, u_lim, anti_windup, 
 
     Returns
     -------
-    (float, float)
-        Saturated output ``u`` and the new integral.
+    (float, float, float)
+        Saturated output ``u``, the new integral and the new filtered derivative.
     """
     if first or dt <= 0.0:
-        d = 0.0
+        d_raw = 0.0
     elif d_on_meas:
-        d = -(y - y_prev) / dt
+        d_raw = -(y - y_prev) / dt
     else:
-        d = (e - e_prev) / dt
+        d_raw = (e - e_prev) / dt
+    a = tf / (tf + dt) if tf > 0.0 else 0.0
+    d = a * d_prev + (1.0 - a) * d_raw if tf > 0.0 else d_raw
     new_integ = integ + e * dt
-    u = correction(kp * e + ki * new_integ + kd * d, corr)
+    u = correction(kp * ep + ki * new_integ + kd * d, corr)
     if u > u_lim or u < -u_lim:
         if anti_windup and (u > 0.0) == (e > 0.0):
             new_integ = integ
-            u = correction(kp * e + ki * new_integ + kd * d, corr)
+            u = correction(kp * ep + ki * new_integ + kd * d, corr)
         u = min(max(u, -u_lim), u_lim)
-    return u, new_integ
+    return u, new_integ, d
 
 
 class PID:
@@ -97,11 +112,17 @@ class PID:
     anti_windup : {"clamp", "none"}
     derivative : {"error", "measurement"}
     correction : {"none", "exp"}
+    derivative_filter_s : float
+        Derivative filter time constant [s] (0 = unfiltered; see :func:`pid_update`).
+    setpoint_weight : float
+        Set-point weight ``b`` of the proportional term (1 = ``kp e``).
     """
 
     def __init__(self, kp: float, ki: float, kd: float, u_lim: float = 1.0, anti_windup: str = "clamp",
-                 derivative: str = "error", correction: str = "none"):
+                 derivative: str = "error", correction: str = "none", derivative_filter_s: float = 0.0,
+                 setpoint_weight: float = 1.0):
         self.kp, self.ki, self.kd, self.u_lim = float(kp), float(ki), float(kd), float(u_lim)
+        self.tf, self.b = float(derivative_filter_s), float(setpoint_weight)
         self.anti_windup = anti_windup == "clamp"
         self.d_on_meas = derivative == "measurement"
         self.corr = CORRECTIONS[correction]
@@ -112,12 +133,14 @@ class PID:
         self.integ = 0.0
         self.e_prev = 0.0
         self.y_prev = 0.0
+        self.d = 0.0
         self.first = True
 
     def update(self, setpoint: float, y: float, dt: float) -> float:
         """Return the saturated output for measurement ``y`` taken ``dt`` seconds after the last."""
         e = setpoint - y
-        u, self.integ = pid_update(e, y, self.e_prev, self.y_prev, self.integ, dt, self.kp, self.ki, self.kd,
-                                   self.u_lim, self.anti_windup, self.d_on_meas, self.first, self.corr)
+        u, self.integ, self.d = pid_update(e, self.b * setpoint - y, y, self.e_prev, self.y_prev, self.integ, self.d,
+                                           dt, self.kp, self.ki, self.kd, self.tf, self.u_lim, self.anti_windup,
+                                           self.d_on_meas, self.first, self.corr)
         self.e_prev, self.y_prev, self.first = e, y, False
         return u

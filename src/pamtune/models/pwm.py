@@ -7,6 +7,13 @@ off (eq. 6.10); each time the charge is full the output toggles and the charge r
 constant duty this gives ``t_on = d_c/f_mod`` and ``t_off = (1-d_c)/f_mod``; when the controller
 changes the duty mid-period the remaining charge is spent at the new rate, as in the thesis.
 Duty 0 and 1 are held off and on (the printed rates would be infinite).
+
+Start phase: the thesis does not say which phase a burst (t = 0, or a duty leaving 0) starts
+with. ``pwm.start_phase = "on"`` (the default) starts with the on-time, as edge-aligned PWM
+peripherals do (STM32 PWM mode 1, TI eHRPWM under Linux's pwm-tiehrpwm: output high from counter
+zero to the compare value, so every period begins on); ``"off"`` starts with the off-time, which
+delays every burst by ``(1 - d)/f`` (pamtune's behaviour before issue 10). While the duty is 0 the
+capacitor rests empty in the start phase (``on_idle``).
 """
 from __future__ import annotations
 
@@ -19,7 +26,7 @@ DUTY_EPS = 1e-9
 
 
 @physics
-def pwm_step(q, on, duty, f_mod, dt):
+def pwm_step(q, on, duty, f_mod, dt, on_idle):
     """Advance the PWM capacitor by ``dt``.
 
     Parameters
@@ -34,6 +41,9 @@ def pwm_step(q, on, duty, f_mod, dt):
         Modulation frequency [Hz].
     dt : float
         Step [s].
+    on_idle : float
+        State while the duty is 0, i.e. the phase the next burst starts with: 1.0 = on-phase
+        first, 0.0 = off-phase first (``pwm.start_phase``).
 
     Returns
     -------
@@ -64,10 +74,11 @@ def pwm_step(q, on, duty, f_mod, dt):
     q = full * q_after + (1.0 - full) * qn
     on_new = on + full * (1.0 - 2.0 * on)
     mean = full * (theta * on + (1.0 - theta) * on_new) + (1.0 - full) * on
-    # duty 0 and 1: hold off / on
+    # duty 0 and 1: hold off / on; at duty 0 the state waits, empty, in the start phase
     modulating = (d > DUTY_EPS) * (d < 1.0 - DUTY_EPS) * 1.0
     held = (d >= 1.0 - DUTY_EPS) * 1.0
-    return q * modulating, on_new * modulating + held, mean * modulating + held
+    idle = (d <= DUTY_EPS) * 1.0
+    return q * modulating, on_new * modulating + held + idle * on_idle, mean * modulating + held
 
 
 @physics

@@ -89,6 +89,13 @@ FIELDS: list[Field] = [
     # --- PWM (6.3)
     F("pwm", "frequency_hz", 100.0, "Hz", 0.1, 1e5, doc="PWM modulation frequency f_mod of both valves",
       reason="not given; 100 Hz is well within a fast valve's switching rate and gives 100 physics steps (1 % duty resolution) per period at dt = 1e-4 s"),
+    F("pwm", "start_phase", "on", "", choices=("on", "off"), kernel=False,
+      doc="phase a PWM burst starts with (at t = 0 and whenever a valve's duty leaves 0): 'on' = the on-time d/f first, "
+          "'off' = the off-time (1-d)/f first (a dead time; pamtune before issue 10)",
+      reason="edge-aligned PWM peripherals start every period with the on-phase: STM32 timers in PWM mode 1 (RM0090, "
+             "'OCxREF is high as long as TIMx_CNT < TIMx_CCRx'), the BeagleBone's eHRPWM as Linux's pwm-tiehrpwm sets it "
+             "up (output high at counter zero, low at compare A); a duty written from 0 takes effect at the next period "
+             "start, immediately after a counter restart, never after an off-time"),
     # --- load (6.4 and the arm of fig. 30)
     F("load", "type", "mass_spring", "", choices=("mass_spring", "arm"), kernel=False, doc="which load the muscle drives"),
     F("load", "mass_kg", 0.5, "kg", 1e-6, 1e4, doc="mass-spring: the mass m", reason=T1),
@@ -112,6 +119,13 @@ FIELDS: list[Field] = [
       reason="near the thesis's SA results (Table 2)"),
     F("controller", "ki", 100.0, "1/(unit s)", 0.0, 1e9, doc="integral gain", reason="near Table 2"),
     F("controller", "kd", 16.0, "s/unit", 0.0, 1e9, doc="derivative gain", reason="near Table 2"),
+    F("controller", "derivative_filter_s", 0.0, "s", 0.0, 10.0,
+      doc="time constant Tf of the first-order derivative filter, D(s) = kd s / (1 + Tf s) (backward Euler; "
+          "python-control's and industrial PID blocks' N = kd/(kp Tf)); 0 = unfiltered (eq 6.12)",
+      reason="the thesis's PID (eq 6.12) has no filter; with sensor noise set one (a few controller periods or more)"),
+    F("controller", "setpoint_weight", 1.0, "-", 0.0, 1.0,
+      doc="set-point weight b of the proportional term, kp (b sp - y); 1 = kp e (eq 6.12)",
+      reason="eq 6.12; b < 1 softens the set-point kick without slowing the disturbance response"),
     F("controller", "rate_hz", 0.0, "Hz", 0.0, 1e6, kernel=False, doc="controller sample rate; 0 = every physics step",
       reason="the thesis's simulation ran the PID inside the Euler loop (10 kHz); the bench ran at 30 Hz"),
     F("controller", "output_limit", 1.0, "-", 0.0, 1.0, doc="saturation of the PID output (PWM duty)",

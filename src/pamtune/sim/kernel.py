@@ -62,15 +62,18 @@ I_FPWM = _K["pwm.frequency_hz"]
 I_KP = _K["controller.kp"]
 I_KI = _K["controller.ki"]
 I_KD = _K["controller.kd"]
+I_TF = _K["controller.derivative_filter_s"]
+I_SPW = _K["controller.setpoint_weight"]
 I_ULIM = _K["controller.output_limit"]
 I_SP = _K["scenario.setpoint"]
 I_TSTEP = _K["scenario.step_time_s"]
 I_NOISE = _K["sensor.noise_std"]
 I_QUANT = _K["sensor.quantisation"]
 _N = len(KERNEL_INDEX)
-#: Derived per-lane rows appended after the kernel fields (see pamtune.sim.pack).
-DERIVED = ["M", "r", "k", "q_s", "c_q", "g", "q_ref", "scale", "q0", "m0", "cap"]
-I_M, I_RQ, I_KQ, I_QS, I_CQ, I_G, I_QREF, I_SCALE, I_Q0, I_M0, I_CAP = range(_N, _N + len(DERIVED))
+#: Derived per-lane rows appended after the kernel fields (see :func:`pamtune.sim.pack.derive`);
+#: ``pwm_on0`` is the PWM start phase (1.0 = on-phase first, ``pwm.start_phase``).
+DERIVED = ["M", "r", "k", "q_s", "c_q", "g", "q_ref", "scale", "q0", "m0", "cap", "pwm_on0"]
+I_M, I_RQ, I_KQ, I_QS, I_CQ, I_G, I_QREF, I_SCALE, I_Q0, I_M0, I_CAP, I_PWM0 = range(_N, _N + len(DERIVED))
 N_PARAMS = _N + len(DERIVED)
 
 # ---- batch-wide options ------------------------------------------------------------------------
@@ -85,12 +88,12 @@ METHOD_RK4 = 1
 STATE_NAMES = ["q", "qd", "m", "pwm_q_fill", "pwm_on_fill", "pwm_q_exh", "pwm_on_exh", "a_fill", "a_exh",
                "duty_fill", "duty_exh", "u", "integ", "e_prev", "y_prev", "y_meas", "first",
                "iae", "itae", "ise", "t98", "t10", "t90", "t_last", "t_settle", "os", "peak", "t_peak",
-               "p_max", "status", "active", "tension", "p_gauge", "t_end", "y0", "step_size", "direction",
-               "buf_pos", "valve_k", "valve_kbar"]
+               "p_max", "status", "active", "p_gauge", "t_end", "y0", "step_size", "direction",
+               "buf_pos", "valve_k", "valve_kbar", "d_filt"]
 (S_Q, S_QD, S_M, S_PQF, S_PONF, S_PQE, S_PONE, S_AF, S_AE, S_DF, S_DE, S_U, S_INTEG, S_EPREV,
  S_YPREV, S_YMEAS, S_FIRST, S_IAE, S_ITAE, S_ISE, S_T98, S_T10, S_T90, S_TLAST, S_TSET, S_OS,
- S_PEAK, S_TPEAK, S_PMAX, S_STATUS, S_ACTIVE, S_TENSION, S_PG, S_TEND, S_Y0, S_STEP, S_DIR,
- S_BUFPOS, S_VK, S_VKBAR) = range(N_PARAMS, N_PARAMS + len(STATE_NAMES))
+ S_PEAK, S_TPEAK, S_PMAX, S_STATUS, S_ACTIVE, S_PG, S_TEND, S_Y0, S_STEP, S_DIR,
+ S_BUFPOS, S_VK, S_VKBAR, S_DFILT) = range(N_PARAMS, N_PARAMS + len(STATE_NAMES))
 N_STATE = len(STATE_NAMES)
 #: Rows of the work matrix W: parameters, then states.
 N_ROWS = N_PARAMS + N_STATE
@@ -124,17 +127,24 @@ def splitmix(state):
 
 
 @physics_inline
-def derivatives(q, qd, m, a_fill, a_exh, W, i, law):
-    """Right-hand side of lane ``i``: (q'', m', tension [N], gauge pressure [Pa])."""
+def muscle_state(q, qd, m, W, i):
+    """Absolute pressure [Pa] and tension [N] of lane ``i``'s muscle in state ``(q, q', m)``."""
     L = W[I_THREAD, i]
     n = W[I_TURNS, i]
     rq = W[I_RQ, i]
     l = muscle_length(q, W[I_L_INIT, i], rq, W[I_QREF, i])
     V = volume(l, L, n)
     P = pressure(m, V, W[I_R, i], W[I_T, i])
+    T = tension(P - W[I_PATM, i], l, -rq * qd, L, n, W[I_L_REST, i], W[I_KB, i], W[I_C, i])
+    return P, T
+
+
+@physics_inline
+def derivatives(q, qd, m, a_fill, a_exh, W, i, law):
+    """Right-hand side of lane ``i``: (q'', m', tension [N], gauge pressure [Pa])."""
+    P, T = muscle_state(q, qd, m, W, i)
     patm = W[I_PATM, i]
-    T = tension(P - patm, l, -rq * qd, L, n, W[I_L_REST, i], W[I_KB, i], W[I_C, i])
-    qdd = acceleration(T, q, qd, W[I_M, i], rq, W[I_KQ, i], W[I_QS, i], W[I_CQ, i], W[I_G, i])
+    qdd = acceleration(T, q, qd, W[I_M, i], W[I_RQ, i], W[I_KQ, i], W[I_QS, i], W[I_CQ, i], W[I_G, i])
     psup_g = W[I_PSUP, i]
     dp_ref = max(psup_g, 1.0)  # eq 6.6 reference difference (guarded for a zero supply)
     C = W[I_VC, i]
@@ -167,6 +177,8 @@ def lane_init(W, R, buf, i, seed):
     W[S_DIR, i] = 1.0 if W[I_SP, i] >= y0 else -1.0
     W[S_FIRST, i] = 1.0
     W[S_ACTIVE, i] = 1.0
+    W[S_PONF, i] = W[I_PWM0, i]   # the PWM start phase (pamtune.models.pwm)
+    W[S_PONE, i] = W[I_PWM0, i]
     W[S_T98, i] = -1.0
     W[S_T10, i] = -1.0
     W[S_T90, i] = -1.0
@@ -205,9 +217,11 @@ def lane_controller(W, buf, i, t, Ts, pos, noise, first, anti_windup, d_on_meas,
     quant = W[I_QUANT, i]
     y = quant * math.floor(y / quant + 0.5) if quant > 0.0 else y
     e = sp - y
-    u, integ = pid_update(e, y, W[S_EPREV, i], W[S_YPREV, i], W[S_INTEG, i], Ts, W[I_KP, i], W[I_KI, i],
-                          W[I_KD, i], W[I_ULIM, i], anti_windup, d_on_meas, first, corr)
+    u, integ, d = pid_update(e, W[I_SPW, i] * sp - y, y, W[S_EPREV, i], W[S_YPREV, i], W[S_INTEG, i],
+                             W[S_DFILT, i], Ts, W[I_KP, i], W[I_KI, i], W[I_KD, i], W[I_TF, i], W[I_ULIM, i],
+                             anti_windup, d_on_meas, first, corr)
     W[S_INTEG, i] = integ
+    W[S_DFILT, i] = d
     W[S_EPREV, i] = e
     W[S_YPREV, i] = y
     W[S_YMEAS, i] = y
@@ -225,8 +239,9 @@ def lane_plant(W, i, t, dt, method, law, stop_cross, cap_metric):
     are frozen.
     """
     f_pwm = W[I_FPWM, i]
-    qf, onf, mean_f = pwm_step(W[S_PQF, i], W[S_PONF, i], W[S_DF, i], f_pwm, dt)
-    qe, one, mean_e = pwm_step(W[S_PQE, i], W[S_PONE, i], W[S_DE, i], f_pwm, dt)
+    on0 = W[I_PWM0, i]
+    qf, onf, mean_f = pwm_step(W[S_PQF, i], W[S_PONF, i], W[S_DF, i], f_pwm, dt, on0)
+    qe, one, mean_e = pwm_step(W[S_PQE, i], W[S_PONE, i], W[S_DE, i], f_pwm, dt, on0)
     W[S_PQF, i] = qf
     W[S_PONF, i] = onf
     W[S_PQE, i] = qe
@@ -270,8 +285,7 @@ def lane_plant(W, i, t, dt, method, law, stop_cross, cap_metric):
     status = W[S_STATUS, i]
     status = STATUS_DIVERGED if (active and not finite) else status
     status = STATUS_GEOMETRY if (active and finite and not inside) else status
-    W[S_TENSION, i] = Tn if ok else W[S_TENSION, i]
-    W[S_PG, i] = pg if ok else W[S_PG, i]
+    W[S_PG, i] = pg if ok else W[S_PG, i]  # at the start of the step: what p_max is taken over
     W[S_TEND, i] = t_new if ok else W[S_TEND, i]
     # ---- objectives on the true output
     y0 = W[S_Y0, i]
@@ -312,18 +326,24 @@ def lane_plant(W, i, t, dt, method, law, stop_cross, cap_metric):
 
 @physics
 def lane_record(W, i, t, rec, k):
-    """Write lane ``i``'s signals at time ``t`` into row ``k`` of its trajectory."""
+    """Write lane ``i``'s signals at time ``t`` (the end of a step) into row ``k`` of its trajectory.
+
+    Every state signal is the end-of-step value: position, velocity, valve openings, and the
+    pressure and tension computed from the end-of-step state (so recorded tension = tension of
+    the recorded position, velocity and pressure). ``y_measured`` and ``u`` are the controller's
+    last sample and output (held over the step that ends at ``t``)."""
     y0 = W[S_Y0, i]
+    P, T = muscle_state(W[S_Q, i], W[S_QD, i], W[S_M, i], W, i)
     rec[i, k, 0] = t
     rec[i, k, 1] = W[I_SP, i] if t - 1e-12 >= W[I_TSTEP, i] else y0
     rec[i, k, 2] = W[S_YMEAS, i]
     rec[i, k, 3] = W[S_Q, i] * W[I_SCALE, i]
     rec[i, k, 4] = W[S_QD, i] * W[I_SCALE, i]
-    rec[i, k, 5] = W[S_PG, i]
+    rec[i, k, 5] = P - W[I_PATM, i]
     rec[i, k, 6] = W[S_U, i]
     rec[i, k, 7] = W[S_AF, i]
     rec[i, k, 8] = W[S_AE, i]
-    rec[i, k, 9] = W[S_TENSION, i]
+    rec[i, k, 9] = T
 
 
 @physics

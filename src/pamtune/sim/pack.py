@@ -21,6 +21,7 @@ from . import kernel as K
 
 #: Short names accepted for the most used per-instance inputs.
 ALIASES = {"kp": "controller.kp", "ki": "controller.ki", "kd": "controller.kd",
+           "tf": "controller.derivative_filter_s", "setpoint_weight": "controller.setpoint_weight",
            "setpoint": "scenario.setpoint", "supply": "supply.gauge_pressure_pa"}
 
 
@@ -186,6 +187,7 @@ def derive(P: np.ndarray, params: ParameterSet, initial_state: bool = True) -> N
         P[:, K.I_G] = 0.0
         P[:, K.I_QREF] = c("load.initial_angle_deg") * deg
         P[:, K.I_SCALE] = 1.0 / deg
+    P[:, K.I_PWM0] = 1.0 if params["pwm.start_phase"] == "on" else 0.0
     if initial_state:
         P[:, K.I_Q0] = P[:, K.I_QREF]
         # eq. 6.5: initial gas mass at the initial length and pressure
