@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..params import ParameterSet
+from ..sim import cache as _cache
 from ..sim import kernel as K
 from ..params.spec import KERNEL_INDEX
 from ..sim.pack import derive, options, pack
@@ -28,6 +29,7 @@ def _compile() -> Any:
         import numba
 
         plant = K.lane_plant
+        layout_id = _cache.LAYOUT_ID
 
         @numba.njit(cache=True, error_model="numpy")
         def advance(W, t, dt, k, duty_fill, duty_exh, method, law):  # pragma: no cover - compiled
@@ -35,8 +37,10 @@ def _compile() -> Any:
             W[K.S_DE, 0] = duty_exh
             for s in range(k):
                 plant(W, 0, t + s * dt, dt, method, law, False, -1)
-            return t + k * dt
+            return t + k * dt, layout_id
 
+        # the same digest of everything compiled as the simulator's kernel (pamtune.sim.cache)
+        _cache.drop_stale_cache(advance)
         _advance = advance
     return _advance
 
@@ -57,8 +61,38 @@ def advance_lane(W: np.ndarray, t: float, dt: float, k: int, duty_fill: float, d
         PWM duties of the fill and exhaust valves, in [0, 1].
     method, law : int
         Integration method and valve law codes (:func:`pamtune.sim.pack.options`).
+
+    Raises
+    ------
+    pamtune.sim.cache.StaleKernelError
+        The compiled stepper is for another layout even after recompiling (it is recompiled once,
+        after deleting its cached machine code, when its layout differs from the imported code's).
     """
-    return float(_compile()(W, float(t), float(dt), int(k), float(duty_fill), float(duty_exh), int(method), int(law)))
+    t_new, _ = _checked()(W, float(t), float(dt), int(k), float(duty_fill), float(duty_exh), int(method), int(law))
+    return float(t_new)
+
+
+_layout_ok = False
+
+
+def _checked() -> Any:
+    """The compiled stepper, its layout checked at its first use in this process: a stepper built
+    for another layout has its cached machine code deleted and is compiled again."""
+    global _advance, _layout_ok
+    fn = _compile()
+    if not _layout_ok:
+        probe = (np.zeros((K.N_ROWS, 1)), 0.0, 1e-4, 0, 0.0, 0.0, 0, 0)  # no step taken
+        with _cache.CompileNotice(fn, "the virtual bench's plant stepper"):
+            _, reported = fn(*probe)
+        if reported != _cache.LAYOUT_ID:
+            _cache.drop_cache(fn)
+            _advance = None
+            fn = _compile()
+            with _cache.CompileNotice(fn, "the virtual bench's plant stepper"):
+                _, reported = fn(*probe)
+            _cache.check_layout(reported, "virtual-bench stepper")
+        _layout_ok = True
+    return fn
 
 
 class VirtualPlant:
@@ -125,8 +159,10 @@ class VirtualPlant:
 
     @property
     def pressure_pa(self) -> float:
-        """Gauge pressure of the muscle [Pa]."""
-        return float(self.W[K.S_PG, 0])
+        """Gauge pressure of the muscle [Pa] in the current state."""
+        W = self.W
+        P, _T = K.muscle_state(W[K.S_Q, 0], W[K.S_QD, 0], W[K.S_M, 0], W, 0)
+        return float(P - W[K.I_PATM, 0])
 
     @property
     def healthy(self) -> bool:

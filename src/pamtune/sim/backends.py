@@ -15,11 +15,14 @@ nothing in the physics needs to change.
 from __future__ import annotations
 
 import os
+import sys
+import threading
 from typing import Any, Callable
 
 import numpy as np
 
 from ..errors import ConfigError
+from . import cache as _cache
 from . import kernel as K
 
 _numba_batch: Callable | None = None
@@ -31,44 +34,6 @@ _CACHE = os.environ.get("PAMTUNE_NO_CACHE", "") == ""
 _FASTMATH = {"contract", "arcp", "nsz", "afn", "reassoc"}
 
 
-def _sources_digest() -> str:
-    """Hash of every source file compiled into the kernel. numba's on-disk cache checks only the
-    file that defines the jitted function (this one), so an edited physics model would otherwise
-    be ignored until this file changed."""
-    import hashlib
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    files = sorted([*root.glob("models/*.py"), root / "sim" / "kernel.py", root / "control" / "pid.py",
-                    Path(__file__).resolve()])
-    h = hashlib.sha256()
-    for f in files:
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:20]
-
-
-def _drop_stale_cache(dispatcher: Any) -> None:
-    """Delete the kernel's cached machine code if it was compiled from other sources."""
-    from pathlib import Path
-
-    try:
-        path = Path(dispatcher._cache._cache_path)
-    except AttributeError:  # pragma: no cover - no cache (PAMTUNE_NO_CACHE) or numba internals changed
-        return
-    digest = _sources_digest()
-    stamp = path / "pamtune-kernel.digest"
-    try:
-        if stamp.is_file() and stamp.read_text() == digest:
-            return
-        for f in path.glob("backends._compile_numba.locals.batch-*"):
-            f.unlink(missing_ok=True)
-        path.mkdir(parents=True, exist_ok=True)
-        stamp.write_text(digest)
-    except OSError:  # pragma: no cover - read-only cache location: numba will not cache either
-        pass
-
-
 def _compile_numba() -> Callable:
     global _numba_batch
     if _numba_batch is None:
@@ -76,13 +41,15 @@ def _compile_numba() -> Callable:
 
         block_8 = K.run_block_8
         block_64 = K.run_block_64
+        layout_id = _cache.LAYOUT_ID
 
         @numba.njit(nogil=True, cache=_CACHE, fastmath=_FASTMATH, error_model="numpy")
         def batch(P, opts, dt, seeds, out, rec, width, method, law, corr):  # pragma: no cover - compiled
             # specialised on the block width and the batch-wide switches (literals): the switches'
             # branches fold away and the inlined lane loops vectorise (2.4x faster than with
             # run-time switches). Serial and without the GIL: run_numba spreads a batch over
-            # threads in contiguous slices.
+            # threads in contiguous slices. Returns the layout it was compiled for (the start-up
+            # check of pamtune.sim.cache).
             numba.literally(width)
             numba.literally(method)
             numba.literally(law)
@@ -94,9 +61,10 @@ def _compile_numba() -> Callable:
                     block_8(P[s:e], opts, dt, seeds[s:e], out[s:e], rec[s:e], method, law, corr)
                 else:
                     block_64(P[s:e], opts, dt, seeds[s:e], out[s:e], rec[s:e], method, law, corr)
+            return layout_id
 
         if _CACHE:
-            _drop_stale_cache(batch)
+            _cache.drop_stale_cache(batch)
         _numba_batch = batch
     return _numba_batch
 
@@ -104,26 +72,61 @@ def _compile_numba() -> Callable:
 #: Compiled entry points by (width, method, law, correction): calling them directly skips numba's
 #: dispatcher, which with ``literally`` re-runs its type inference on every call (about 50 ms).
 _ENTRY: dict[tuple[int, int, int, int], Callable] = {}
+_ENTRY_LOCK = threading.Lock()
+
+_METHOD_NAMES = {K.METHOD_EULER: "euler", K.METHOD_RK4: "rk4"}
 
 
-def _entry(width: int, method: int, law: int, corr: int, args: tuple) -> Callable | None:
-    """The compiled kernel for these switches; ``None`` after compiling it by running ``args``."""
+def describe(key: tuple[int, int, int, int]) -> str:
+    """A compiled configuration in words, e.g. ``"rk4, iso6358 valves, no correction, 64 lanes"``."""
+    from ..control.pid import CORRECTIONS
+    from ..models.valves import LAWS
+
+    width, method, law, corr = key
+    law_name = {v: k for k, v in LAWS.items()}.get(law, str(law))
+    corr_name = {v: k for k, v in CORRECTIONS.items()}.get(corr, str(corr))
+    return (f"{_METHOD_NAMES.get(method, method)}, {law_name} valves, "
+            f"{'no' if corr_name == 'none' else corr_name} output correction, {width} lanes")
+
+
+def _entry(width: int, method: int, law: int, corr: int, args: tuple) -> Callable:
+    """The compiled kernel for these switches, compiled or loaded from the cache at its first use
+    (``args``: the batch's arrays, whose types the entry point is compiled for) and checked
+    against the imported layout (:func:`pamtune.sim.cache.check_layout`). A stale kernel is
+    deleted from the cache and compiled again."""
     key = (width, method, law, corr)
-    if key not in _ENTRY:
-        import numba
+    fn = _ENTRY.get(key)
+    if fn is not None:
+        return fn
+    global _numba_batch
+    import numba
 
-        fn = _compile_numba()
-        fn(*args, *key)  # compiles (or loads from the cache) and runs once
-        for sig, cres in fn.overloads.items():
+    with _ENTRY_LOCK:
+        if key in _ENTRY:
+            return _ENTRY[key]
+        empty = tuple(a[:0] if isinstance(a, np.ndarray) and a.ndim and a is not args[1] else a for a in args)
+        for attempt in (0, 1):
+            disp = _compile_numba()
+            with _cache.CompileNotice(disp, "the simulator kernel for " + describe(key), n_literal=4):
+                reported = disp(*empty, *key)  # compiles or loads; runs no instance
+            try:
+                _cache.check_layout(reported, "simulator kernel")
+            except _cache.StaleKernelError:
+                if attempt:
+                    raise
+                _cache.drop_cache(disp)
+                _numba_batch = None
+                continue
+            break
+        for sig, cres in disp.overloads.items():
             tail = sig[-4:]
             if all(isinstance(t, numba.types.IntegerLiteral) for t in tail) and \
                     tuple(t.literal_value for t in tail) == key:
                 _ENTRY[key] = cres.entry_point
                 break
         else:  # pragma: no cover - numba internals changed: keep using the dispatcher
-            _ENTRY[key] = lambda *a: fn(*a)
-        return None
-    return _ENTRY[key]
+            _ENTRY[key] = lambda *a: disp(*a)
+        return _ENTRY[key]
 
 
 def _width(n: int, threads: int) -> int:
@@ -181,11 +184,6 @@ def run_numba(P, opts, dt, seeds, out, rec, threads: int | None = None) -> None:
     slices = [(s, min(s + per, n)) for s in range(0, n, per)]
     s0, e0 = slices[0]
     fn = _entry(width, *sw, (P[s0:e0], opts, dt, seeds[s0:e0], out[s0:e0], rec[s0:e0]))
-    if fn is None:  # just compiled: the first slice is done
-        slices = slices[1:]
-        if not slices:
-            return
-        fn = _ENTRY[(width, *sw)]
 
     def work(se: tuple[int, int]) -> None:
         s, e = se
