@@ -273,6 +273,7 @@ def test_fit_recovers_valve_rig_and_flags_the_unidentifiable():
     f2 = fit_rig(start.with_values(true), rec, part="phase:fill", names=["valves.supply_pressure_pa",
                                                                          "valves.exhaust_conductance_ratio"], n_starts=1)
     assert "not identifiable" in f2.verdicts["valves.exhaust_conductance_ratio"]
+    assert math.isinf(f2.stderr["valves.exhaust_conductance_ratio"])      # the uncertainty says so too
     assert f2.verdicts["valves.supply_pressure_pa"] == "identified"
 
 

@@ -289,10 +289,11 @@ def fit_rig(rig: Rig, rec: Recording, part: str | None = None, names: Sequence[s
     Ainv = Ainv_n / np.outer(cn, cn)
     S_n = _newey_west(Jn, rw, groups)
     cov = (Ainv_n @ S_n @ Ainv_n) / np.outer(cn, cn)
-    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    se_iid = np.sqrt(np.maximum(np.diag(Ainv), 0.0))
-    d = np.where(se > 0, se, 1.0)
-    corr = cov / np.outer(d, d)
+    dead = np.linalg.norm(Jw, axis=0) <= 1e-12 * max(float(np.linalg.norm(Jw, axis=0).max()), 1e-300)
+    se = np.where(dead, math.inf, np.sqrt(np.maximum(np.diag(cov), 0.0)))       # no effect: unbounded
+    se_iid = np.where(dead, math.inf, np.sqrt(np.maximum(np.diag(Ainv), 0.0)))
+    d = np.where((se > 0) & np.isfinite(se), se, 1.0)
+    corr = np.where(np.outer(dead, dead) | dead[:, None] | dead[None, :], 0.0, cov / np.outer(d, d))
     # scaled Jacobian: columns per unit of each parameter's bound range
     scale = np.array([hi - lo for lo, hi in prob.bounds])
     Js = Jw * scale[None, :]

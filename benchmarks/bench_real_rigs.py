@@ -1,0 +1,260 @@
+"""Real rigs (issue 13): cross-validation figures on the shared recordings, and a synthetic check.
+
+Rig A (Festo DMSP-10-250 on a proportional regulator, staircase file): fit on cycle 1, validate on
+cycles 2 and 4 (cycle 3 is a copy of cycle 2 and is dropped by the reader). Stroke predicted from
+the measured pressure: nrmse overall and per branch, loop width at 2/3/4 bar; the same with a
+hysteresis-free model (the baseline); pressure predicted from the command. Regulator: settling times
+of the authors' fitted step responses (dead time + double exponential) against the measured ones.
+
+Rig B (braided muscle on two PWM valves, AARL file): fit on the fill, validate on the vent: fill
+pressure nrmse, vent initial dp/dt and 10-90 % time; what the fill cannot tell (the exhaust).
+
+Synthetic: a staircase generated with hysteresis ON and fitted WITHOUT must show the misfit; a
+transient generated with a slower exhaust than the rig assumes must show it in the vent.
+
+    .venv/bin/python benchmarks/bench_real_rigs.py [--starts 2] [--json] [--quick]
+
+Data: ``../shared/data/real`` relative to the repository (or ``PAMTUNE_REAL_DATA``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pamtune.models.regulator import regulator_setpoint
+from pamtune.rigs.fit import fit_rig, validate_rig
+from pamtune.rigs.recording import read_recording
+from pamtune.rigs.rig import load_rig
+from pamtune.rigs.simulate import replay, replay_regulator
+
+ROOT = Path(__file__).resolve().parents[1]
+REAL = Path(os.environ.get("PAMTUNE_REAL_DATA", ROOT.parent / "shared" / "data" / "real"))
+STAIR = REAL / "static_threshold_hysteresis_step_0p10v_settle_time_600ms_p_voltage_bar.csv"
+SETTLE = REAL / "settling_time_10_cycl_ma_p_0.005V.csv"
+AARL = REAL / "aarl_muscle_sensory_S001P001.TXT"
+RIG_A = ROOT / "examples" / "real" / "dmsp10-regulator" / "rig.toml"
+RIG_B = ROOT / "examples" / "real" / "aarl-pwm" / "rig.toml"
+
+
+def _pct(a: float, b: float) -> float:
+    return 100.0 * (a - b) / b
+
+
+def rig_a(starts: int) -> dict:
+    rig = load_rig(RIG_A)
+    rec = read_recording(STAIR, rig.recording)
+    out = {"notes": rec.notes}
+    for label, r in (("hysteresis", rig), ("no hysteresis (baseline)", _no_hysteresis(rig))):
+        t0 = time.perf_counter()
+        f = fit_rig(r, rec, part="cycle:1", n_starts=starts)
+        res = {"fit_s": time.perf_counter() - t0, "estimates": f.estimates, "stderr": f.stderr,
+               "verdicts": f.verdicts, "fit_nrmse": {k: v["nrmse"] for k, v in f.signals.items()}}
+        for part in ("cycle:2", "cycle:4"):
+            v = validate_rig(f.rig, rec, part=part)
+            c = "cycle " + part.split(":")[1]
+            res[c] = {"position_nrmse": v["signals"]["position"]["nrmse"],
+                      "position_rmse_m": v["signals"]["position"]["rmse"],
+                      "pressure_nrmse": v["signals"]["pressure"]["nrmse"],
+                      "branches_nrmse": {b: x["nrmse"] for b, x in v["branches"][c].items()},
+                      "loops_m": v["loops"][c]}
+        out[label] = res
+    out["regulator_settling"] = settling(rig)
+    return out
+
+
+def _no_hysteresis(rig):
+    r = rig.with_values({})
+    r.hysteresis = "none"
+    r.unknowns = {k: b for k, b in rig.unknowns.items() if not k.startswith("hysteresis.")}
+    return r
+
+
+def settling(rig) -> dict:
+    """Settling times of the regulator model (the authors' step-response constants, the static
+    characteristic of the rig file) for the measured protocol: alternating command steps
+    0.6 V <-> 8.28 V, LabVIEW at 100 Hz, the pressure seen as the VP8 voltage p[V] = (p[bar] + 1)/0.9.
+
+    Criterion (chosen from the file name "10_cycl_ma_p_0.005V" before computing): settled at the
+    first sample after the step where the reading is within 0.005 V of its own 10-sample moving
+    average. An alternative reading (the moving average changes by <= 0.005 V per sample) is
+    reported too."""
+    raw = np.genfromtxt(SETTLE, delimiter=",", skip_header=1)[1:]        # row 1 is a timestamp
+    meas = {"fill": float(np.mean(raw[raw[:, 0] > 5, 1]) / 1e3), "vent": float(np.mean(raw[raw[:, 0] < 5, 1]) / 1e3)}
+    dt = 0.01
+    hold = 4.0
+    t = np.arange(0, 4 * hold, dt)
+    u = np.where((t // hold) % 2 == 1, 8.28, 0.6)
+    u[t < hold] = 0.6
+    p0 = 0.0
+    p = replay_regulator(rig, t, u, p0, staircase=False, period=None, dt=1e-3)
+    v = (p / 1e5 + 1.0) / 0.9
+    out = {"measured_s": meas}
+    for name, crit in (("within 0.005 V of the 10-sample mean", "dev"), ("10-sample mean moves <= 0.005 V per sample", "slope")):
+        res = {}
+        for phase, k0 in (("fill", int(hold / dt)), ("vent", int(2 * hold / dt))):
+            ma = np.convolve(v, np.ones(10) / 10, mode="full")[:len(v)]
+            ts = math.nan
+            for k in range(k0 + 10, k0 + int(hold / dt)):
+                ok = abs(v[k] - ma[k]) <= 0.005 if crit == "dev" else abs(ma[k] - ma[k - 1]) <= 0.005
+                if ok:
+                    ts = (k - k0) * dt
+                    break
+            res[phase] = {"predicted_s": ts, "error_pct": _pct(ts, meas[phase])}
+        out[name] = res
+    g = rig.get
+    out["static_8.28V_bar"] = float(regulator_setpoint(8.28, g("regulator.dead_band_v"), g("regulator.gain_pa_per_v"),
+                                                       g("regulator.p_max_pa"))) / 1e5
+    return out
+
+
+def rig_b(starts: int) -> dict:
+    rig = load_rig(RIG_B)
+    rec = read_recording(AARL, rig.recording)
+    out = {}
+    variants = [("iso6358 (the rig file)", rig)]
+    emp = rig.with_values({"valves.fill_max_flow_kg_per_s": 2e-4, "valves.flow_exponent": 1.0})
+    emp.valve_law = "empirical"
+    emp.unknowns = {k: b for k, b in rig.unknowns.items()
+                    if k not in ("valves.fill_conductance_m3_per_s_pa", "valves.critical_pressure_ratio")}
+    emp.unknowns.update({"valves.fill_max_flow_kg_per_s": (1e-6, 1e-1), "valves.flow_exponent": (0.3, 3.0)})
+    variants.append(("empirical law (structure comparison)", emp))
+    for label, r in variants:
+        t0 = time.perf_counter()
+        f = fit_rig(r, rec, part="phase:fill", n_starts=starts)
+        v = validate_rig(f.rig, rec, part="phase:vent")
+        va = validate_rig(f.rig, rec, part="all", reestimate=False)
+        vp = v["transients"]["vent"]["pressure"]
+        res = {"fit_s": time.perf_counter() - t0, "estimates": f.estimates, "stderr": f.stderr, "verdicts": f.verdicts,
+               "fill_nrmse": {k: x["nrmse"] for k, x in f.signals.items()},
+               "vent_nrmse": {k: x["nrmse"] for k, x in v["signals"].items()},
+               "whole_trace_nrmse (fill was fitted)": {k: x["nrmse"] for k, x in va["signals"].items()},
+               "vent_initial_dpdt_pa_per_s": {"predicted": vp["predicted"]["initial_rate_per_s"],
+                                              "measured": vp["measured"]["initial_rate_per_s"],
+                                              "error_pct": _pct(vp["predicted"]["initial_rate_per_s"],
+                                                                vp["measured"]["initial_rate_per_s"])},
+               "vent_10_90_s": {"predicted": vp["predicted"]["rise_10_90_s"], "measured": vp["measured"]["rise_10_90_s"],
+                                "error_pct": _pct(vp["predicted"]["rise_10_90_s"], vp["measured"]["rise_10_90_s"])},
+               "vent_final_pa": {"predicted": vp["predicted"]["final"], "measured": vp["measured"]["final"]},
+               "reestimated_on_vent": v["reestimated"]}
+        out[label] = res
+    # what the fill cannot know: free the exhaust ratio on the fill
+    fr = rig.with_values(out["iso6358 (the rig file)"]["estimates"])
+    fr.unknowns = {**rig.unknowns, "valves.exhaust_conductance_ratio": (0.05, 20.0)}
+    f = fit_rig(fr, rec, part="phase:fill", names=["valves.exhaust_conductance_ratio", "valves.supply_pressure_pa"], n_starts=1)
+    out["exhaust from the fill"] = {"verdict": f.verdicts["valves.exhaust_conductance_ratio"],
+                                    "stderr": f.stderr["valves.exhaust_conductance_ratio"]}
+    return out
+
+
+def synthetic(starts: int) -> dict:
+    out = {}
+    rig = load_rig(RIG_A)
+    rec = read_recording(STAIR, rig.recording)
+    truth = rig.with_values({"load.force_n": 200.0, "muscle.braid_angle_deg": 15.5, "muscle.beta_per_pa": 3.6e-7,
+                             "muscle.bladder_force_n": 140.0, "muscle.bladder_length_m": 0.0066,
+                             "muscle.bladder_stiffness_n_per_m": 5000.0, "hysteresis.radius_pa": 3.0e4,
+                             "hysteresis.spread": 0.9})
+    truth.outputs = ["position"]
+    rng = np.random.default_rng(13)
+    rec.signals["position"] = replay(truth, rec).signals["position"] + rng.normal(0, 0.1e-3, len(rec))
+    for label, r in (("fitted with hysteresis (right structure)", truth), ("fitted WITHOUT hysteresis", _no_hysteresis(truth))):
+        r = r.with_values({})
+        r.outputs = ["position"]
+        r.unknowns = {k: b for k, b in r.unknowns.items() if not k.startswith("regulator.")}
+        f = fit_rig(r, rec, part="cycle:1", n_starts=starts)
+        v = validate_rig(f.rig, rec, part="cycle:2,4")
+        out[label] = {"fit_nrmse": f.signals["position"]["nrmse"], "validation_nrmse": v["signals"]["position"]["nrmse"],
+                      "loop_3bar_m": {c: v["loops"][c]["3bar"] for c in v["loops"]}}
+    # rig B: the vent of a rig whose exhaust is half as conductive as the rig file assumes
+    rb = load_rig(RIG_B)
+    recb = read_recording(AARL, rb.recording)
+    tb = rb.with_values({"load.force_n": 8.0, "load.stiffness_n_per_m": 900.0, "valves.supply_pressure_pa": 3.1e5,
+                         "valves.fill_conductance_m3_per_s_pa": 2.5e-10, "valves.critical_pressure_ratio": 0.3,
+                         "valves.dead_time_s": 0.06, "valves.exhaust_conductance_ratio": 0.5})
+    sim = replay(tb, recb).signals
+    recb.signals["pressure"], recb.signals["position"] = sim["pressure"], sim["position"]
+    f = fit_rig(rb, recb, part="phase:fill", n_starts=starts)
+    v = validate_rig(f.rig, recb, part="phase:vent", reestimate=False)
+    out["valves: exhaust ratio 0.5 recorded, 1.0 assumed"] = {
+        "fill_nrmse": {k: x["nrmse"] for k, x in f.signals.items()},
+        "vent_nrmse": {k: x["nrmse"] for k, x in v["signals"].items()}}
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--starts", type=int, default=2, help="least-squares starts per fit (default 2)")
+    ap.add_argument("--quick", action="store_true", help="one start per fit")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args()
+    if not STAIR.exists() or not AARL.exists():
+        print(f"shared recordings not found under {REAL} (set PAMTUNE_REAL_DATA)")
+        return 2
+    starts = 1 if args.quick else args.starts
+    t0 = time.perf_counter()
+    res = {"rig A": rig_a(starts), "rig B": rig_b(starts), "synthetic": synthetic(starts)}
+    res["wall_s"] = time.perf_counter() - t0
+    if args.json:
+        print(json.dumps(res, indent=1, default=float))
+        return 0
+    _report(res)
+    return 0
+
+
+def _report(res: dict) -> None:
+    a = res["rig A"]
+    print("# Real rigs: cross-validation (benchmarks/bench_real_rigs.py)\n")
+    print("## Rig A: DMSP-10-250 staircase, fit cycle 1, validate cycles 2 and 4\n")
+    print("| model | cycle | stroke nrmse | up | down | loop 2 bar pred/meas [mm] | 3 bar | 4 bar | pressure nrmse |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for label in ("hysteresis", "no hysteresis (baseline)"):
+        for c in ("cycle 2", "cycle 4"):
+            r = a[label][c]
+            lp = r["loops_m"]
+            cells = " | ".join(f"{1e3 * lp[k]['predicted_m']:.2f} / {1e3 * lp[k]['measured_m']:.2f}" for k in ("2bar", "3bar", "4bar"))
+            print(f"| {label} | {c} | {100 * r['position_nrmse']:.2f} % | {100 * r['branches_nrmse']['up']:.2f} % | "
+                  f"{100 * r['branches_nrmse']['down']:.2f} % | {cells} | {100 * r['pressure_nrmse']:.2f} % |")
+    print(f"\nfit on cycle 1: {json.dumps({k: round(v, 6) for k, v in a['hysteresis']['fit_nrmse'].items()})}; "
+          f"{a['hysteresis']['fit_s']:.0f} s")
+    print("\nestimates (cycle 1):")
+    for k, v in a["hysteresis"]["estimates"].items():
+        print(f"- {k} = {v:.5g} +/- {a['hysteresis']['stderr'][k]:.2g}: {a['hysteresis']['verdicts'][k]}")
+    s = a["regulator_settling"]
+    print(f"\nregulator settling (authors' step-response constants; measured fill {s['measured_s']['fill']:.3f} s, "
+          f"vent {s['measured_s']['vent']:.3f} s):")
+    for name in s:
+        if name in ("measured_s", "static_8.28V_bar"):
+            continue
+        print(f"- {name}: fill {s[name]['fill']['predicted_s']:.3f} s ({s[name]['fill']['error_pct']:+.0f} %), "
+              f"vent {s[name]['vent']['predicted_s']:.3f} s ({s[name]['vent']['error_pct']:+.0f} %)")
+    b = res["rig B"]
+    print("\n## Rig B: AARL PWM valves, fit fill, validate vent\n")
+    print("| valve law | fill p nrmse | fill s nrmse | vent p nrmse | vent s nrmse | vent dp/dt pred/meas [bar/s] | vent 10-90 % pred/meas [s] |")
+    print("|---|---|---|---|---|---|---|")
+    for label in ("iso6358 (the rig file)", "empirical law (structure comparison)"):
+        r = b[label]
+        d, q = r["vent_initial_dpdt_pa_per_s"], r["vent_10_90_s"]
+        print(f"| {label} | {100 * r['fill_nrmse']['pressure']:.1f} % | {100 * r['fill_nrmse']['position']:.1f} % | "
+              f"{100 * r['vent_nrmse']['pressure']:.1f} % | {100 * r['vent_nrmse']['position']:.1f} % | "
+              f"{d['predicted'] / 1e5:.2f} / {d['measured'] / 1e5:.2f} ({d['error_pct']:+.0f} %) | "
+              f"{q['predicted']:.3f} / {q['measured']:.3f} ({q['error_pct']:+.0f} %) |")
+    r = b["iso6358 (the rig file)"]
+    print("\nestimates (fill, iso6358):")
+    for k, v in r["estimates"].items():
+        print(f"- {k} = {v:.5g} +/- {r['stderr'][k]:.2g}: {r['verdicts'][k]}")
+    print(f"\nexhaust conductance ratio freed on the fill: {b['exhaust from the fill']['verdict']} "
+          f"(stderr {b['exhaust from the fill']['stderr']:.3g})")
+    print("\n## Synthetic structural check\n")
+    for k, v in res["synthetic"].items():
+        print(f"- {k}: {json.dumps(v, default=float)}")
+    print(f"\nwall {res['wall_s']:.0f} s")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
