@@ -1,0 +1,155 @@
+"""The compiled plant harness (pamtune.sim.harness, pamtune.plants): the Table 1 plant equals the
+classic kernel's reference backend, batches equal one-by-one runs for every per-instance field of
+every shipped plant, the lane loops vectorise, and the regulator plant matches independent solutions."""
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import pamtune
+from pamtune import plants as pl
+from pamtune.errors import ConfigError
+from pamtune.models import regulator as reg
+from pamtune.models.loads import acceleration, muscle_length
+from pamtune.models.muscle import tension
+from pamtune.sim import harness as H
+
+GAINS = dict(kp=np.array([778.2, 1690.7, 384.7, 3000.0, 50.0]), ki=np.array([33.0, 2.0, 264.3, 2000.0, 0.0]),
+             kd=np.array([16.2, 14.4, 2.1, 0.0, 30.0]))
+
+
+def _rel(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    both_nan = np.isnan(a) & np.isnan(b)
+    same_inf = np.isinf(a) & (a == b)
+    r = np.abs(a - b) / np.maximum(np.abs(b), 1e-12)
+    return np.where(both_nan | same_inf, 0.0, r)
+
+
+def test_table1_on_the_harness_equals_the_classic_reference_backend():
+    # noise, quantisation and the PID every step; the thesis's arm (degrees, 30 Hz camera, delay)
+    cases = [("thesis-table1", GAINS, dict(inputs={"sensor.noise_std": 2e-4, "sensor.quantisation": 1e-5})),
+             ("thesis-arm", {k: v * 3e-6 for k, v in GAINS.items()}, {})]
+    for name, gains, kw in cases:
+        p = pamtune.load_params(name)
+        a = pl.simulate_batch(p, duration_s=0.12, record=25, **gains, **kw)
+        b = pamtune.simulate_batch(p, duration_s=0.12, record=25, backend="reference", **gains, **kw)
+        assert np.max(_rel(a.data, b.data)) < 1e-9, name
+        assert np.array_equal(a.status, b.status)
+        # the recorded output and the controller output match the classic trajectories
+        for sig in ("y", "u", "y_measured"):
+            np.testing.assert_allclose(a.signal(sig), b.signal(sig), rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("plant_name", ["pam-valves", "regulator-muscle", "hysteretic-muscle", "antagonistic-pair"])
+def test_batch_equals_one_by_one_for_every_per_instance_field(plant_name):
+    if plant_name not in pl.available():
+        pytest.skip(f"{plant_name} not shipped")
+    plant = pl.get(plant_name)
+    sets = {v: k for k, v in pl.available_sets().items()}
+    params = pl.load(sets.get(plant_name, "thesis-table1") if plant_name != "pam-valves" else "thesis-table1")
+    dur = 0.03
+    checked = 0
+    for f in plant.lane_fields:
+        base = float(params[f.key])
+        lo = f.lo if f.lo is not None else -1e9
+        hi = f.hi if f.hi is not None else 1e9
+        cand = [base * 0.97, base * 1.03] if base != 0.0 else [0.1 * min(hi, 1.0), 0.2 * min(hi, 1.0)]
+        vals = np.clip(np.array(cand + [base]), lo, hi)
+        if f.key == "sensor.noise_std":
+            vals = np.array([0.0, 1e-4, 2e-4])
+        if f.key == "sensor.quantisation":
+            vals = np.array([0.0, 1e-6, 2e-6])
+        try:
+            batch = pl.simulate_batch(params, duration_s=dur, inputs={f.key: vals}, seed=7)
+        except ConfigError as exc:   # a field of the other load type of pam-valves (arm vs mass-spring)
+            assert "load" in str(exc), exc
+            checked += 1
+            continue
+        for i, v in enumerate(vals):
+            one = pl.simulate_batch(params, duration_s=dur, inputs={f.key: np.array([v])},
+                                    seeds=np.array([pamtune.sim._instance_seeds(7, 3)[i]]))
+            assert np.max(_rel(one.data[0], batch.data[i])) == 0.0, (plant_name, f.key, v)
+        checked += 1
+    assert checked == len(plant.lane_fields) > 5
+
+
+def test_main_loop_vectorises_on_avx2():
+    flags = open("/proc/cpuinfo").read() if __import__("os").path.exists("/proc/cpuinfo") else ""
+    if " avx2" not in flags:
+        pytest.skip("no AVX2 on this CPU")
+    pl.simulate_batch("thesis-table1", duration_s=0.01)
+    c = next(c for c in H._COMPILED.values() if c.key[0] == id(pl.get("pam-valves")) and c.key[2] == "euler")
+    rep = H.vector_report(c)
+    # packed double arithmetic on 256/512-bit registers: the lane loops run 4 (8) lanes per instruction
+    assert rep["packed_ymm"] + rep["packed_zmm"] >= 150, rep
+    assert rep["vdivpd"] + rep["vsqrtpd"] >= 5, rep   # the plant loop's divisions and square roots are packed
+
+
+def test_regulator_dead_time_and_lag_follow_the_closed_form():
+    # a saturated command from t = 0: the pressure is the regulator's closed-form step response
+    p = pl.load("regulator-dmsp10")
+    r = pl.simulate(p, kp=1e5, ki=0.0, kd=0.0, setpoint=0.1, duration_s=0.3, record=10)   # unreachable
+    t, pr, u = r.signals["t"], r.signals["reg_p"], r.signals["u"]
+    keep = t <= 0.2
+    assert np.all(u[keep] == 1.0)
+    target = reg.regulator_setpoint(10.0, p["regulator.dead_band_v"], p["regulator.gain_pa_per_v"],
+                                    p["regulator.p_max_pa"])
+    ref = target * reg.regulator_step_response(t[keep], p["regulator.up_dead_time_s"], p["regulator.up_tau_fast_s"],
+                                               p["regulator.up_tau_slow_s"], p["regulator.up_weight_fast"])
+    assert np.max(np.abs(pr[keep] - ref)) < 2e-3 * target
+    assert np.all(pr[t < p["regulator.up_dead_time_s"] - 1e-9] == 0.0)   # nothing before the dead time
+
+
+def test_regulator_plant_matches_an_independent_ode_solution():
+    """Closed loop with a PI controller (every step, no dead time) against scipy's LSODA on the same
+    continuous-time system built from the model functions: IAE within 0.1 %."""
+    p = pl.load("regulator-dmsp10", {"regulator.up_dead_time_s": 0.0, "regulator.down_dead_time_s": 0.0,
+                                     "regulator.up_weight_fast": 1.0, "regulator.down_weight_fast": 1.0,
+                                     "controller.rate_hz": 0.0, "controller.kd": 0.0})
+    kp, ki, T_end = 3.0, 40.0, 1.5
+    r = pl.simulate(p, kp=kp, ki=ki, kd=0.0, duration_s=T_end, dt_s=2e-5, method="rk4", record=50)
+    assert r.status == "ok" and np.max(np.abs(r.signals["u"])) < 1.0   # never saturated: no anti-windup
+    g = {k.replace(".", "_"): p[k] for k in p}
+    W = g["load_mass_kg"] * g["load_gravity_m_per_s2"]
+    from pamtune.plants.regulator import equilibrium_length
+    l0 = float(equilibrium_length(g["initial_pressure_pa"], W, g["muscle_thread_length_m"], g["muscle_turns"],
+                                  g["muscle_rest_length_m"], g["muscle_braid_stiffness_n_per_m"]))
+    sp = g["scenario_setpoint"]
+
+    def f(t, s):
+        q, qd, xf, xs, I, iae = s
+        e = sp - q
+        u = kp * e + ki * I
+        c = min(max(u, 0.0), 1.0)
+        target = float(reg.regulator_setpoint(10.0 * c, g["regulator_dead_band_v"], g["regulator_gain_pa_per_v"],
+                                              g["regulator_p_max_pa"]))
+        pr = xf   # single exponential per branch (weights 1): the output is the fast state
+        up = target >= pr
+        tf = g["regulator_up_tau_fast_s"] if up else g["regulator_down_tau_fast_s"]
+        ts = g["regulator_up_tau_slow_s"] if up else g["regulator_down_tau_slow_s"]
+        l = muscle_length(q, l0, 1.0, 0.0)
+        Tn = tension(pr, l, -qd, g["muscle_thread_length_m"], g["muscle_turns"], g["muscle_rest_length_m"],
+                     g["muscle_braid_stiffness_n_per_m"], g["muscle_damping_n_s_per_m"])
+        qdd = acceleration(Tn, q, qd, g["load_mass_kg"], 1.0, 0.0, 0.0, g["load_damping_n_s_per_m"], W)
+        return [qd, qdd, (target - xf) / tf, (target - xs) / ts, e, abs(e)]
+
+    sol = solve_ivp(f, (0.0, T_end), [0, 0, 0, 0, 0, 0], method="LSODA", rtol=1e-9, atol=1e-12, max_step=2e-4)
+    iae_ref = sol.y[5, -1]
+    assert r.metrics["iae"] == pytest.approx(iae_ref, rel=1e-3)
+    assert r.metrics["final_y"] == pytest.approx(sol.y[0, -1], rel=1e-3)
+
+
+def test_errors_name_the_field():
+    with pytest.raises(ConfigError, match="regulator.up_dead_time_s"):
+        pl.simulate_batch("regulator-dmsp10", inputs={"regulator.up_dead_time_s": np.array([0.01, -1.0])})
+    with pytest.raises(ConfigError, match="muscle.model|per-instance field"):
+        pl.simulate_batch("regulator-dmsp10", nonsense=np.ones(3))
+
+
+def test_tune_a_plant_through_the_study():
+    res = pl.tune("regulator-dmsp10", objective="iae", optimizer="random", budget=16, batch=16,
+                  bounds={"kp": (0.0, 10.0), "ki": (0.0, 200.0)}, duration_s=0.5)
+    rec = res.recommended
+    assert set(rec) >= {"kp", "ki"} and 0.0 <= rec["kp"] <= 10.0
