@@ -31,8 +31,8 @@ def test_simulate_json_and_plot(tmp_path):
     direct = pamtune.simulate("thesis-table1", kp=778.1981, ki=33.0148, kd=16.2071, duration_s=1.0)
     assert d["metrics"]["iae"] == pytest.approx(direct.metrics["iae"], rel=1e-12)
     assert png.stat().st_size > 10_000
-    header = csv.read_text().splitlines()[0].split(",")
-    assert "t" in header and "pressure_gauge_pa" in header
+    header = next(ln for ln in csv.read_text().splitlines() if not ln.startswith("#")).split(",")
+    assert "time_s" in header and "position_m" in header and "pressure_gauge_pa" in header
 
 
 def test_simulate_config_file_and_overrides(tmp_path):

@@ -36,16 +36,26 @@ def test_online_integrals_match_the_recorded_trajectory():
     assert r.metrics["itae"] == pytest.approx(np.sum(t * e) * dt, rel=1e-6)
 
 
-def test_step_info_matches_python_control():
+@pytest.mark.parametrize("config,gains", [("thesis-table1", dict(kp=737.3, ki=371.0, kd=16.3)),
+                                          ("thesis-table1", dict(kp=1690.7, ki=2.0, kd=14.4)),
+                                          ("thesis-arm", {})])
+def test_step_info_matches_python_control(config, gains):
+    """python-control's definitions under its names (issue 10 item 19): overshoot against the
+    steady-state value (the last sample), not the set-point; the same numbers as
+    ``control.step_info`` on the deviation from the initial output (a step from rest at 0)."""
     ct = pytest.importorskip("control")
-    r = pamtune.simulate("thesis-table1", kp=737.3, ki=371.0, kd=16.3, duration_s=2.0, record=1)
+    r = pamtune.simulate(config, duration_s=2.0, record=1, **gains)
     ours = r.step_info()
-    theirs = ct.step_info(r.y, r.t, yfinal=r.metrics["setpoint"], SettlingTimeThreshold=0.02,
-                          RiseTimeLimits=(0.1, 0.9))
-    assert ours["Overshoot"] == pytest.approx(theirs["Overshoot"], rel=1e-3)
-    assert ours["RiseTime"] == pytest.approx(theirs["RiseTime"], abs=2e-4)
-    assert ours["Peak"] == pytest.approx(theirs["Peak"], rel=1e-9)
-    assert ours["SettlingTime"] == pytest.approx(theirs["SettlingTime"], abs=2e-3)
+    y0 = r.metrics["y0"]
+    theirs = ct.step_info(r.y - y0, r.t - r.t[0], SettlingTimeThreshold=0.02, RiseTimeLimits=(0.1, 0.9))
+    for k in ("RiseTime", "SettlingTime", "Overshoot", "Undershoot", "PeakTime"):
+        assert ours[k] == pytest.approx(theirs[k], rel=1e-9, abs=1e-12), k
+    for k in ("Peak", "SettlingMin", "SettlingMax", "SteadyStateValue"):
+        assert ours[k] - y0 == pytest.approx(theirs[k], rel=1e-9, abs=1e-12), k
+    assert ours["SteadyStateError"] == pytest.approx(r.metrics["setpoint"] - r.y[-1])
+    if config == "thesis-table1" and gains["kp"] < 1000:
+        # the issue's trace: overshoot against the set-point would be larger than against the final value
+        assert ours["Overshoot"] < r.metrics["overshoot_pct"]
 
 
 def test_user_objectives_on_metrics_and_trajectories():

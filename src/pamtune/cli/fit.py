@@ -3,6 +3,10 @@
 ``pamtune fit static DATA.csv --model NAME`` fits a static force model to a measured
 (pressure, length, force) map; ``--train-pressures`` / ``--train-lengths`` fit on a subset and
 score the rest as held-out data.
+
+A fit that cannot be trusted (fewer rows than parameters, unidentified parameters, unphysical
+values; for ``fit dynamic`` also a recording without a step or a model that does not fit) is
+reported on stderr and exits with status 3; its results are still printed and written.
 """
 from __future__ import annotations
 
@@ -104,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
         out["out"] = str(sf.write_params_toml(fit, args.out, source=str(args.data)))
     if args.json:
         print_json(out)
-        return 0
+        return report_problems("fit static", fit.problems)
     print(f"model {fit.model.name} ({cls.summary}) on {args.data}: {out['n_train_rows']} training rows, "
           f"{out['n_test_rows']} held out; errors in % of max measured force {data.max_force_n:.1f} N")
     print(f"  {'parameter':28s} {'value':>14s} {'std err':>12s}")
@@ -119,10 +123,21 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {name:9s} max {m['max_pct']:6.2f} %  rms {m['rms_pct']:6.2f} %  "
                   f"(max {m['max_abs_n']:.1f} N, {m['n']} rows, {m['slack_rows']} slack, "
                   f"largest tension predicted on a slack row {m['slack_violation_max_n']:.1f} N)")
-    if fit.rank_deficient:
-        print("  warning: the Jacobian is rank deficient; some parameter combination is not identified")
     if args.plot:
         print(f"  plot: {out['plot']}")
     if args.out:
         print(f"  parameters: {out['out']}")
-    return 0
+    return report_problems("fit static", fit.problems)
+
+
+#: Exit status of a fit that ran but whose result cannot be trusted (2 is a usage/config error).
+UNTRUSTED_EXIT = 3
+
+
+def report_problems(command: str, problems: list[str]) -> int:
+    """Print why a fit cannot be trusted on stderr (one line each); return the exit status."""
+    import sys
+
+    for msg in problems:
+        print(f"pamtune {command}: result not trusted: {msg}", file=sys.stderr)
+    return UNTRUSTED_EXIT if problems else 0

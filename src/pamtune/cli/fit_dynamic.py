@@ -91,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
     if args.starts < 1:
         raise ConfigError("--starts", args.starts, "an integer >= 1")
     recs = [dyn.load_recording(r, unit=params.measurement_unit) for r in args.recording]
+    from ..ident.verdict import check_recordings, dynamic_problems
+    check_recordings(recs)  # before the work: a recording without a step identifies nothing
     progress = None if args.json or not sys.stderr.isatty() else (lambda m: print(m, file=sys.stderr))
     fit = dyn.fit_dynamic(recs, params, keys, law=args.law, seed=args.seed, gains=gains, bounds=bounds,
                           noise_std=args.noise, pressure_noise_std=args.pressure_noise,
@@ -98,6 +100,8 @@ def run(args: argparse.Namespace) -> int:
                           loop_noise_samples=args.loop_noise_samples, n_global=args.n_global,
                           n_starts=args.starts, threads=args.threads, progress=progress)
     out = fit.to_dict()
+    out["problems"] = dynamic_problems(fit)
+    out["trusted"] = not out["problems"]
     out["recordings"] = list(args.recording)
     out["config"] = str(args.config)
     if args.plot:
@@ -105,9 +109,10 @@ def run(args: argparse.Namespace) -> int:
         out["plot"] = str(args.plot)
     if args.out:
         out["out"] = str(fit.write_toml(args.out, source=",".join(args.recording)))
+    from .fit import report_problems
     if args.json:
         print_json(out)
-        return 0
+        return report_problems("fit dynamic", out["problems"])
     unit = params.measurement_unit
     print(f"dynamic fit ({fit.law}) of {', '.join(args.recording)}: {len(fit._problem.experiments)} experiment(s), "
           f"{fit.n_residuals} residuals, {fit.n_simulations} simulations in {fit.n_calls} batches, {fit.wall_s:.1f} s")
@@ -118,10 +123,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"  rms position error {fit.rms['position']:.4g} {unit} = {fit.rms_pct['all']:.2f} % of the mean step"
           + (f"; pressure {fit.rms['pressure_pa']:.4g} Pa" if "pressure_pa" in fit.rms else "")
           + f"; reduced chi2 {fit.reduced_chi2:.3g} (noise {fit.sigma['position']:.3g} {unit}, {fit.sigma['position_source']})")
-    if fit.rank_deficient:
-        print("  warning: the Jacobian is rank deficient; some parameter combination is not identified")
     if args.plot:
         print(f"  plot: {args.plot}")
     if args.out:
         print(f"  parameters: {out['out']}")
-    return 0
+    return report_problems("fit dynamic", out["problems"])

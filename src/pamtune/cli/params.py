@@ -66,6 +66,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"parameter set {p.name!r} ({p.source}): {lab.system}")
     print(f"output: {lab.output_label}; default tuning bounds {lab.bounds_text()}"
           + (f" ({lab.bounds_reason})" if lab.bounds_reason else ""))
+    from ..params.labels import output_range
+    lo, hi = output_range(p)
+    print(f"reachable set-points (muscle geometry): ({lo:.6g}, {hi:.6g}] {lab.unit}")
     section = None
     for r in rows:
         sec = r["key"].split(".")[0]

@@ -56,6 +56,14 @@ IDEAL_LIMIT = 1.0 - 1.0 / math.sqrt(3.0)
 DESIGN_MODELS = ("gaylord", "klute-hannaford")
 
 
+#: Highest supply gauge pressure a design may ask for [Pa]: pamtune sizes *pneumatic* muscles
+#: (its valve and gas models are for air); compressed-air networks run at 6-10 bar and standard
+#: pneumatic valves and fittings are rated to at most 16 bar (Festo's DMSP muscles: 6-8 bar).
+MAX_GAUGE_PRESSURE_PA = 16e5
+MAX_GAUGE_PRESSURE_REASON = ("the rating of standard pneumatic valves and fittings (air networks run at "
+                             "6-10 bar; a hydraulic muscle is another design)")
+
+
 @dataclass
 class Requirements:
     """What the application needs (SI units, fractions for contractions).
@@ -99,7 +107,8 @@ class Requirements:
         checks = [("--force", self.force_n, self.force_n > 0, "a force > 0"),
                   ("--force (contraction)", self.force_contraction, 0 <= self.force_contraction < 1,
                    "a contraction in [0, 100) %"),
-                  ("--pressure-max", self.pressure_max_pa, self.pressure_max_pa > 0, "a pressure > 0"),
+                  ("--pressure-max", self.pressure_max_pa, 0 < self.pressure_max_pa <= MAX_GAUGE_PRESSURE_PA,
+                   f"a gauge pressure in (0, {MAX_GAUGE_PRESSURE_PA / 1e5:g} bar]: {MAX_GAUGE_PRESSURE_REASON}"),
                   ("--length-max", self.length_max_m, self.length_max_m > 0, "a length > 0")]
         if self.stroke is not None:
             checks.append(("--stroke", self.stroke, 0 < self.stroke < 1, "a contraction in (0, 100) %"))

@@ -361,6 +361,10 @@ class FitResult:
         combination is not identified.
     at_bound : list of str
         Free parameters that ended on a bound (their standard error is not meaningful).
+    problems : list of str
+        Why the fit cannot be trusted (empty: nothing found): fewer training rows than free
+        parameters, a rank-deficient Jacobian, unphysical values (:data:`PHYSICAL_SIGNS`).
+        ``pamtune fit static`` prints them and exits with status 3.
     """
 
     model: StaticForceModel
@@ -375,6 +379,12 @@ class FitResult:
     rank_deficient: bool
     starts_cost: list[float] = field(default_factory=list)
     at_bound: list[str] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def trusted(self) -> bool:
+        """No :attr:`problems` found."""
+        return not self.problems
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly summary."""
@@ -392,8 +402,18 @@ class FitResult:
             "best_start": self.best_start,
             "rank_deficient": self.rank_deficient,
             "at_bound": self.at_bound,
+            "problems": list(self.problems),
+            "trusted": self.trusted,
             "muscle": self.model.muscle_fragment(),
         }
+
+
+#: Parameters whose sign physics fixes although the model's bounds allow both (for a flexible
+#: optimiser): ``name -> (+1 for >= 0, reason)``. A fit that ends on the wrong side is flagged.
+PHYSICAL_SIGNS: dict[str, tuple[int, str]] = {
+    "bladder_stiffness_n_per_m": (+1, "a rubber bladder resists contraction (stiffness >= 0); a negative "
+                                      "stiffness would push the muscle shorter, it fits noise or too few rows"),
+}
 
 
 def fit_static(model_name: str, data: ForceMap, train: np.ndarray | None = None, *,
@@ -506,7 +526,8 @@ def fit_static(model_name: str, data: ForceMap, train: np.ndarray | None = None,
     dcol = np.where(dcol > 0, dcol, 1.0)
     Js = J / dcol
     sv = np.linalg.svd(Js, compute_uv=False)
-    rank_def = bool(sv.size == 0 or sv.min() <= sv.max() * 1e-8)
+    # fewer singular values than parameters (fewer rows than parameters) is rank deficiency too
+    rank_def = bool(sv.size < n_par or sv.min() <= sv.max() * 1e-8)
     cov = s2 * np.linalg.pinv(Js.T @ Js, rcond=1e-12) / np.outer(dcol, dcol)
     se = np.sqrt(np.clip(np.diag(cov), 0, None))
     at_bound = [k for i, k in enumerate(names)
@@ -514,12 +535,25 @@ def fit_static(model_name: str, data: ForceMap, train: np.ndarray | None = None,
     stderr = {k: (float(se[i]) if (se[i] > 0 and np.linalg.norm(J[:, i]) > 0) else math.nan)
               for i, k in enumerate(names)}
     test_mask = ~train
+    n_train = int(np.count_nonzero(train))
+    problems = []
+    if n_train <= n_par:  # no residual degrees of freedom: no standard errors either
+        stderr = {k: math.nan for k in names}
+        problems.append(f"underdetermined: {n_train} training rows for {n_par} free parameters ({', '.join(names)}); "
+                        "the model passes through every row, so its 0 % error and its standard errors mean nothing "
+                        "(give more rows than free parameters, or hold some with --fix)")
+    elif rank_def:
+        problems.append("rank-deficient Jacobian: some combination of the free parameters is not identified by "
+                        "these rows (hold one with --fix or add rows at other pressures and lengths)")
+    for k, (sign, why) in PHYSICAL_SIGNS.items():
+        if k in names and sign * model.params[k] < 0:
+            problems.append(f"unphysical {k} = {model.params[k]:.6g}: {why}")
     return FitResult(
         model=model, free=names, stderr=stderr, cov=cov,
         train=error_metrics(model, data, train),
         test=error_metrics(model, data, test_mask) if test_mask.any() else {},
         cost=float(res.cost), n_starts=len(starts), best_start=ibest, rank_deficient=rank_def,
-        starts_cost=costs, at_bound=at_bound,
+        starts_cost=costs, at_bound=at_bound, problems=problems,
     )
 
 

@@ -19,6 +19,7 @@ each recorded trajectory (see :class:`Objective`).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable, Mapping
 
@@ -165,51 +166,72 @@ def get(objective: str | Objective | Callable, needs_trajectory: bool = False) -
 
 
 def step_info(t, y, setpoint, y0=None, settling_band: float = 0.02) -> dict[str, float]:
-    """Step-response metrics of one trajectory, with python-control's names.
+    """Step-response metrics of one trajectory: python-control's ``step_info`` (0.10), same names,
+    same definitions, applied to the step from rest.
+
+    python-control describes a step response that starts at rest at 0 and measures against its
+    *steady-state value* (the last sample), not the set-point. pamtune applies exactly that to the
+    deviation ``y - y0`` from the initial output, with the time counted from the first sample:
+    ``control.step_info(y - y0, t - t[0])`` gives the same ``RiseTime``, ``SettlingTime``,
+    ``Overshoot`` and ``Undershoot`` (tested). Output values (``Peak``, ``SettlingMin``,
+    ``SettlingMax``, ``SteadyStateValue``) are given back in the output's own coordinates
+    (``y0`` added), so for a step from 0 they are python-control's numbers too.
 
     Parameters
     ----------
     t, y : array
-        Time [s] and output after the step (the step at ``t[0]`` or earlier).
+        Time [s] and output from the step on (the step at ``t[0]``).
     setpoint : float
-        Final set-point (the reference, not the final value: pamtune measures tracking).
+        Final set-point: only for ``SteadyStateError`` (pamtune's addition, set-point minus the
+        steady-state value) and to check that there is a step.
     y0 : float, optional
         Initial output (default ``y[0]``).
     settling_band : float
-        Settling band as a fraction of the step.
+        python-control's ``SettlingTimeThreshold`` (fraction of the steady-state change).
 
     Returns
     -------
     dict
-        ``RiseTime`` (10 -> 90 %), ``SettlingTime``, ``Overshoot`` [%], ``Undershoot`` [%],
-        ``Peak``, ``PeakTime``, ``SteadyStateValue``, ``SteadyStateError``.
+        python-control's keys ``RiseTime`` (10 -> 90 % of the steady-state change),
+        ``SettlingTime`` (from which on the change stays within the band), ``SettlingMin``,
+        ``SettlingMax`` (extremes after the rise), ``Overshoot`` [%] (peak beyond the steady-state
+        value, in % of the steady-state change), ``Undershoot`` [%] (initial move against it),
+        ``Peak``, ``PeakTime``, ``SteadyStateValue``; and ``SteadyStateError``.
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
     y0 = float(y[0]) if y0 is None else float(y0)
-    step = setpoint - y0
-    if step == 0:
+    if setpoint - y0 == 0:
         raise ConfigError("setpoint", setpoint, "a set-point different from the initial output")
-    prog = (y - y0) / step
-    t0 = t[0]
-
-    def first(mask):
-        idx = np.flatnonzero(mask)
-        return float(t[idx[0]] - t0) if idx.size else float("nan")
-
-    outside = np.flatnonzero(np.abs(y - setpoint) > settling_band * abs(step))
-    settling = float(t[outside[-1]] - t0) if outside.size else 0.0
-    ipk = int(np.argmax(prog))
-    return {
-        "RiseTime": first(prog >= 0.9) - first(prog >= 0.1),
-        "SettlingTime": settling,
-        "Overshoot": max(0.0, float(prog.max() - 1.0) * 100.0),
-        "Undershoot": max(0.0, float(-prog.min()) * 100.0),
-        "Peak": float(y[ipk]),
-        "PeakTime": float(t[ipk] - t0),
-        "SteadyStateValue": float(y[-1]),
-        "SteadyStateError": float(setpoint - y[-1]),
-    }
+    T = t - t[0]
+    yout = y - y0
+    inf = float(yout[-1])            # python-control: the last value is the steady state
+    nan = float("nan")
+    info = {"RiseTime": nan, "SettlingTime": nan, "SettlingMin": nan, "SettlingMax": nan,
+            "Overshoot": nan, "Undershoot": nan, "Peak": float("inf"), "PeakTime": float("inf"),
+            "SteadyStateValue": nan}
+    if math.isfinite(inf) and inf != 0.0 and np.all(np.isfinite(yout)):
+        sgn = np.sign(inf)
+        lo = np.nonzero(sgn * (yout - 0.1 * inf) >= 0)[0][0]
+        hi = np.nonzero(sgn * (yout - 0.9 * inf) >= 0)[0][0]
+        outside = np.nonzero(np.abs(yout / inf - 1) >= settling_band)[0]
+        settled = 0 if outside.size == 0 else outside[-1] + 1
+        dy_os = np.abs((sgn * yout).max()) - np.abs(inf)
+        y_us = yout[(sgn * yout).argmin()]
+        ipk = int(np.abs(yout).argmax())
+        info.update({
+            "RiseTime": float(T[hi] - T[lo]),
+            "SettlingTime": float(T[settled]) if settled < len(T) else nan,
+            "SettlingMin": y0 + float(min(yout[hi:].min(), inf)),
+            "SettlingMax": y0 + float(max(yout[hi:].max(), inf)),
+            "Overshoot": float(abs(100.0 * dy_os / inf)) if dy_os > 0 else 0.0,
+            "Undershoot": float(-100.0 * y_us / inf) if sgn * y_us < 0 else 0.0,
+            "Peak": y0 + float(yout[ipk]),
+            "PeakTime": float(T[ipk]),
+            "SteadyStateValue": y0 + inf,
+        })
+    info["SteadyStateError"] = float(setpoint - (y0 + inf)) if math.isfinite(inf) else nan
+    return info
 
 
 __all__ = ["Objective", "OBJECTIVES", "available", "get", "direct_penalty", "direct_category", "step_info"]

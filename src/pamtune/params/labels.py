@@ -174,6 +174,38 @@ def labels_for(params: Any) -> Labels:
                   bounds=bounds, bounds_reason=reason, reasons=dict(reasons))
 
 
+def output_range(params: Any) -> tuple[float, float]:
+    """Outputs the muscle can reach at all, in the output's unit: ``(lo, hi)``.
+
+    Geometry alone (a necessary condition): the load coordinate ``q`` maps to the muscle length
+    ``l = l0 - r (q - q0)`` (:func:`pamtune.models.loads.muscle_length`); a McKibben muscle cannot
+    shorten below its zero-force length ``L / sqrt(3)`` (full contraction, thesis eq. 3.10) nor
+    lengthen to its unrolled thread length ``L``. Forces (supply pressure, spring, gravity) narrow
+    the range further.
+    """
+    L = float(params["muscle.thread_length_m"])
+    l0 = float(params["muscle.initial_length_m"])
+    if params["load.type"] == "mass_spring":
+        r, q0, scale = 1.0, float(params["load.initial_position_m"]), 1.0
+    else:
+        r, q0, scale = float(params["load.pulley_radius_m"]), float(params["load.initial_angle_deg"]), 180.0 / math.pi
+    hi = q0 + scale * (l0 - L / math.sqrt(3.0)) / r
+    lo = q0 + scale * (l0 - L) / r
+    return lo, hi
+
+
+def check_setpoint(params: Any, setpoint: float | None = None, field: str = "scenario.setpoint") -> None:
+    """Raise :class:`~pamtune.errors.ConfigError` if a set-point lies outside :func:`output_range`."""
+    sp = float(params["scenario.setpoint"] if setpoint is None else setpoint)
+    lo, hi = output_range(params)
+    if not lo < sp <= hi:
+        u = params.measurement_unit
+        L = float(params["muscle.thread_length_m"])
+        raise ConfigError(field, sp, f"a set-point the muscle can reach, in ({lo:.6g}, {hi:.6g}] {u}: its length "
+                          f"must stay between full contraction L/sqrt(3) = {L / math.sqrt(3.0):.5g} m and the "
+                          f"thread length L = {L:g} m", getattr(params, "source", None))
+
+
 def field_rows(params: Any) -> list[dict[str, Any]]:
     """``ParameterSet.table()`` with this set's units (no ``1/unit``) and reasons resolved."""
     lab = labels_for(params)
@@ -221,4 +253,4 @@ def _value(v: Any, scalar: Any) -> str:
     return scalar(v)
 
 
-__all__ = ["Labels", "labels_for", "field_rows", "extra_toml", "LOAD_DEFAULTS"]
+__all__ = ["Labels", "labels_for", "field_rows", "extra_toml", "output_range", "check_setpoint", "LOAD_DEFAULTS"]
