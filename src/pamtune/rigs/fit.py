@@ -289,7 +289,9 @@ def fit_rig(rig: Rig, rec: Recording, part: str | None = None, names: Sequence[s
     Ainv = Ainv_n / np.outer(cn, cn)
     S_n = _newey_west(Jn, rw, groups)
     cov = (Ainv_n @ S_n @ Ainv_n) / np.outer(cn, cn)
-    dead = np.linalg.norm(Jw, axis=0) <= 1e-12 * max(float(np.linalg.norm(Jw, axis=0).max()), 1e-300)
+    # effect of each parameter across its bound range (unit-free): none at all -> unbounded error
+    eff = np.linalg.norm(Jw, axis=0) * np.array([hi - lo for lo, hi in prob.bounds])
+    dead = eff <= 1e-9 * max(float(eff.max()), 1e-300)
     se = np.where(dead, math.inf, np.sqrt(np.maximum(np.diag(cov), 0.0)))       # no effect: unbounded
     se_iid = np.where(dead, math.inf, np.sqrt(np.maximum(np.diag(Ainv), 0.0)))
     d = np.where((se > 0) & np.isfinite(se), se, 1.0)
@@ -304,7 +306,7 @@ def fit_rig(rig: Rig, rec: Recording, part: str | None = None, names: Sequence[s
     verdicts = {}
     for j, n_ in enumerate(names):
         lo, hi = prob.bounds[j]
-        ref = max(abs(theta[j]), 0.01 * (hi - lo))
+        ref = abs(theta[j]) if _is_log(lo, hi) else max(abs(theta[j]), 0.01 * (hi - lo))
         rel = se[j] / ref if ref > 0 else math.inf
         if norms[j] < 1e-9 * max(norms.max(), 1e-300) or not math.isfinite(rel) or rel > 1.0:
             v = "not identifiable from this recording"

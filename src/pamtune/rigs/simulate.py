@@ -22,7 +22,7 @@ stiffness beyond the rest length (:func:`pamtune.models.muscle.braid_tension`), 
 hanging load plus a spring, and ``p_eff`` the pressure through the rig's hysteresis operator
 (:mod:`pamtune.models.hysteresis`). The equilibrium is tabulated once per parameter set over the
 pressure (bisection, vectorised) and interpolated. The stroke then creeps
-(:mod:`pamtune.models.creep`).
+(:mod:`pamtune.models.creep`); in a valve-driven replay the crept length sets the chamber volume.
 
 Conventions: each part of a recording is replayed from its first row, whose measured pressure and
 position are the initial state (positions are contraction changes from that row, added to its
@@ -219,19 +219,22 @@ def _wsum(w, y):  # pragma: no cover - numba
 
 @njit(cache=True)
 def _valve_loop(vf, ve, dt, m0, y0, radii, weights, p_grid, l_grid, L, n, vdead, ps_abs, p_atm,
-                c_fill, c_exh, b, T_gas, law, m_fill, m_exh, expo, dp_ref):  # pragma: no cover - numba
+                c_fill, c_exh, b, T_gas, law, m_fill, m_exh, expo, dp_ref, a_up, t_up, a_dn, t_dn):  # pragma: no cover
     steps = len(vf)
     p_out = np.empty(steps)
     l_out = np.empty(steps)
     m = m0
     y = y0.copy()
     l = np.interp(_wsum(weights, y), p_grid, l_grid)
+    c = -l                      # creep state (a contraction), at rest at the start
     for j in range(steps):
         p_abs = gas_pressure(m, volume(l, L, n) + vdead, R_AIR, T_gas)
         pg = p_abs - p_atm
         for i in range(len(radii)):
             y[i] = max(pg - radii[i], min(pg + radii[i], y[i]))
-        l = np.interp(_wsum(weights, y), p_grid, l_grid)
+        l_eq = np.interp(_wsum(weights, y), p_grid, l_grid)
+        c, s_c = creep_step(c, -l_eq, dt, a_up, t_up, a_dn, t_dn)
+        l = -s_c                # the crept length sets the volume
         mdot = (vf[j] * flow(law, ps_abs, p_abs, c_fill, b, T_gas, m_fill, expo, 0.0, dp_ref)
                 - ve[j] * flow(law, p_abs, p_atm, c_exh, b, T_gas, m_exh, expo, 0.0, dp_ref))
         m = max(m + mdot * dt, 1e-12)
@@ -288,7 +291,9 @@ def replay(rig: Rig, rec: Recording, mask: np.ndarray | None = None) -> Replay:
                                        rig.get("valves.critical_pressure_ratio"), T_gas, LAWS[rig.valve_law],
                                        rig.get("valves.fill_max_flow_kg_per_s"),
                                        rig.get("valves.fill_max_flow_kg_per_s") * rig.get("valves.exhaust_conductance_ratio"),
-                                       rig.get("valves.flow_exponent"), rig.get("valves.supply_pressure_pa"))
+                                       rig.get("valves.flow_exponent"), rig.get("valves.supply_pressure_pa"),
+                                       rig.get("creep.up_fraction"), rig.get("creep.up_tau_s"),
+                                       rig.get("creep.down_fraction"), rig.get("creep.down_tau_s"))
             tt = np.concatenate([[t[0]], tau + dt])
             p_pred = np.interp(t, tt, np.concatenate([[p0], p_int]))
             l_traj = np.interp(t, tt, np.concatenate([[l_start], l_int]))
@@ -301,7 +306,7 @@ def replay(rig: Rig, rec: Recording, mask: np.ndarray | None = None) -> Replay:
                 y0 = _pi_state(hist_p, float(drive_p[0]), radii)
                 p_eff, _ = hy.pi_operator(drive_p, radii, weights, y0)
                 l_traj = np.interp(p_eff, p_grid, l_grid)
-            s = _creep(rig, -l_traj, dts)
+            s = -l_traj if rig.drive == "valves" else _creep(rig, -l_traj, dts)   # valves: crept in the loop
             s0 = float(sig["position"][a]) if "position" in sig else 0.0
             out["position"][a:b] = s0 + (s - s[0])
     idx = np.nonzero(mask)[0]
