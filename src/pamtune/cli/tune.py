@@ -25,7 +25,7 @@ from ._common import add_json_flag, print_json
 TUNE_KEYS = ("objective", "optimizer", "budget", "batch", "bounds", "seed", "noise", "jitter", "study",
              "study_name", "options", "bench", "secret_file", "out", "duration_s")
 
-DEFAULTS: dict[str, Any] = {"objective": "iae", "optimizer": "swoa", "budget": 500, "batch": None,
+DEFAULTS: dict[str, Any] = {"objective": "iae", "optimizer": None, "budget": 500, "batch": None,
                             "bounds": None, "seed": 0, "noise": 0.0,
                             "jitter": 0.0, "study": None, "study_name": None, "options": {},
                             "bench": None, "secret_file": None, "out": None, "duration_s": None}
@@ -40,7 +40,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("config", nargs="?", default="thesis-table1",
                    help="TOML config path or named parameter set (default thesis-table1)")
     p.add_argument("--objective", help="iae | itae | ise | direct | rise_time | ... (default iae)")
-    p.add_argument("--optimizer", help="optimiser name, see pamtune.optim.available() (default swoa)")
+    p.add_argument("--optimizer", help="optimiser name, see pamtune.optim.available() (default pamtune.optim.DEFAULT)")
     p.add_argument("--budget", help="total evaluations of the study (default 500)")
     p.add_argument("--batch", help="points per ask (default 64 in simulation, 1 on a bench)")
     p.add_argument("--bounds", help="NAME=LO:HI,... (default: the parameter set's [tuning] bounds, "
@@ -138,6 +138,8 @@ def resolve_settings(args: argparse.Namespace, params: Any) -> dict[str, Any]:
     s["options"] = opts
     from .. import objectives, optim
 
+    if s["optimizer"] is None:
+        s["optimizer"] = optim.DEFAULT
     if not isinstance(s["objective"], str) or s["objective"] not in objectives.available():
         raise ConfigError("--objective", s["objective"], "one of " + ", ".join(objectives.available()))
     if not isinstance(s["optimizer"], str) or s["optimizer"] not in optim.available():

@@ -23,7 +23,13 @@ from ..errors import ConfigError
 from .base import Optimizer, OptionSpec
 
 __all__ = ["Optimizer", "OptionSpec", "make", "available", "get_class", "as_optuna_sampler",
-           "REGISTRY", "PEERS"]
+           "REGISTRY", "PEERS", "DEFAULT"]
+
+#: The default tuner for noisy, budgeted studies: what ``pamtune tune`` and
+#: :func:`pamtune.study.tune` use when no optimiser is named.  Chosen by measurement on the
+#: development part of the bbob-noisy suite and J1/J2 (docs/optimizers.md, "The default tuner");
+#: ``swoa`` and ``swoa-thesis`` stay for the thesis's comparisons.
+DEFAULT = "ncma"
 
 #: name -> "module:Class" (relative to this package); peers are imported lazily.
 REGISTRY: dict[str, str] = {

@@ -57,6 +57,9 @@ class NoisyCMA(PyCMA):
                                 "mean | mean-avg | model", "recommendation rule under noise"),
         "avg_generations": OptionSpec(3, pos_int, "an integer >= 1", "generations averaged"),
         "max_reevals": OptionSpec(10, pos_int, "an integer >= 1", "noise handler's maximum"),
+        "sigma_final": OptionSpec(None, lambda v: v is None or positive(v), "None or a number > 0",
+                                  "budget-aware cap: the largest coordinate sd (unit cube) is at "
+                                  "most sigma0 * (sigma_final / sigma0) ** (told / budget)"),
         "popsize": OptionSpec(None, lambda v: v is None or (pos_int(v) and v >= 2),
                               "None or an integer >= 2", "explicit population (overrides the factor)"),
     }
@@ -84,7 +87,24 @@ class NoisyCMA(PyCMA):
         if hasattr(self, "_es"):
             self._means.append(np.clip(np.asarray(self._es.mean, dtype=float)[: self.dim], 0.0, 1.0))
             del self._means[:-50]
+            self._cap_sigma()
         super()._new_generation()
+
+    def _cap_sigma(self) -> None:
+        """The budget-aware step-size cap of option ``sigma_final`` (no-op without it or a budget).
+
+        Under noise CMA-ES's step size stalls (selection is partly random, so the evolution path
+        does not shorten) and the mean keeps wandering at the scale of sigma; the cap shrinks the
+        search geometrically to ``sigma_final`` at the budget, as SWOA shrinks its window."""
+        sf = self.options["sigma_final"]
+        if sf is None or not self.budget:
+            return
+        s0 = float(self.options["sigma0"])
+        t = min(1.0, self.n_told / float(self.budget))
+        cap = s0 * (float(sf) / s0) ** t
+        sd = float(self._es.sigma) * float(np.sqrt(np.max(np.diag(self._es.C))))
+        if sd > cap:
+            self._es.sigma *= cap / sd
 
     def _recommend_unit(self) -> np.ndarray:
         r = self._es.result

@@ -224,7 +224,7 @@ class Study:
         Run even if the study's last writer on this host still looks alive.
     """
 
-    def __init__(self, evaluator: Evaluator, bounds: Any = None, *, optimizer: str = "swoa",
+    def __init__(self, evaluator: Evaluator, bounds: Any = None, *, optimizer: str | None = None,
                  budget: int = 200, batch: int | None = None, seed: int = 0,
                  options: Mapping[str, Any] | None = None, storage: Any = None,
                  study_name: str = "pamtune", params: Any = None, objective: str | None = None,
@@ -235,6 +235,8 @@ class Study:
             raise ConfigError("evaluator", evaluator, "an object with names, noisy and evaluate(X, trial_ids)")
         self.evaluator = evaluator
         self.names, self.bounds = parse_bounds(bounds, list(evaluator.names))
+        if optimizer is None:  # the measured default for noisy, budgeted studies (issue 14)
+            optimizer = optim.DEFAULT
         if not isinstance(optimizer, str) or optimizer not in optim.available():
             raise ConfigError("optimizer", optimizer, "one of " + ", ".join(optim.available()))
         self.optimizer = optimizer
@@ -527,7 +529,7 @@ class _History:
         return min(c) if c else math.inf
 
 
-def tune(params: Any = "thesis-table1", objective: Any = "iae", optimizer: str = "swoa",
+def tune(params: Any = "thesis-table1", objective: Any = "iae", optimizer: str | None = None,
          budget: int = 200, bounds: Any = None, batch: int | None = None, seed: int = 0,
          storage: Any = None, study_name: str | None = None,
          noise: NoiseSpec | float | Mapping[str, Any] | None = None, evaluator: Evaluator | None = None,
@@ -541,8 +543,8 @@ def tune(params: Any = "thesis-table1", objective: Any = "iae", optimizer: str =
         The system: a parameter set, a named set (``"thesis-table1"``) or a TOML path.
     objective : str or callable
         See :func:`pamtune.objectives.available` (``iae``, ``itae``, ``ise``, ``direct``, ...).
-    optimizer : str
-        See :func:`pamtune.optim.available`.
+    optimizer : str, optional
+        See :func:`pamtune.optim.available`; default :data:`pamtune.optim.DEFAULT`.
     budget : int
         Total evaluations.
     bounds : mapping, str or sequence, optional
@@ -592,6 +594,8 @@ def tune(params: Any = "thesis-table1", objective: Any = "iae", optimizer: str =
         evaluator = SimEvaluator(p, objective, names, spec)
     obj_name = getattr(evaluator, "objective_name", None) or (objective if isinstance(objective, str)
                                                               else getattr(objective, "__name__", "user"))
+    if optimizer is None:
+        from ..optim import DEFAULT as optimizer
     if study_name is None:
         study_name = default_study_name(p.name, obj_name, optimizer, seed,
                                         getattr(evaluator, "noise", None),
