@@ -124,6 +124,9 @@ def rig_b(starts: int) -> dict:
                     if k not in ("valves.fill_conductance_m3_per_s_pa", "valves.critical_pressure_ratio")}
     emp.unknowns.update({"valves.fill_max_flow_kg_per_s": (1e-6, 1e-1), "valves.flow_exponent": (0.3, 3.0)})
     variants.append(("empirical law (structure comparison)", emp))
+    cr = rig.with_values({"creep.up_fraction": 0.2, "creep.up_tau_s": 1.0})
+    cr.unknowns = {**rig.unknowns, "creep.up_fraction": (0.0, 0.8), "creep.up_tau_s": (0.05, 5.0)}
+    variants.append(("iso6358 + rising creep fitted (structure comparison)", cr))
     for label, r in variants:
         t0 = time.perf_counter()
         f = fit_rig(r, rec, part="phase:fill", n_starts=starts)
@@ -237,7 +240,7 @@ def _report(res: dict) -> None:
     print("\n## Rig B: AARL PWM valves, fit fill, validate vent\n")
     print("| valve law | fill p nrmse | fill s nrmse | vent p nrmse | vent s nrmse | vent dp/dt pred/meas [bar/s] | vent 10-90 % pred/meas [s] |")
     print("|---|---|---|---|---|---|---|")
-    for label in ("iso6358 (the rig file)", "empirical law (structure comparison)"):
+    for label in [k for k in b if "(" in k and k != "exhaust from the fill"]:
         r = b[label]
         d, q = r["vent_initial_dpdt_pa_per_s"], r["vent_10_90_s"]
         print(f"| {label} | {100 * r['fill_nrmse']['pressure']:.1f} % | {100 * r['fill_nrmse']['position']:.1f} % | "
