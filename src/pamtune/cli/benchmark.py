@@ -35,6 +35,17 @@ def run_noisy(args: argparse.Namespace) -> int:
     from ..optim import available
     from ..optim.benchmark import load_journal, markdown_table, plot_regret, run_benchmark, summarise
 
+    if args.suite == "bbob-noisy":  # COCO f101-f130 (pamtune.optim.suites, area: optimisers)
+        from ..optim.suites import run_from_args
+
+        return run_from_args(argparse.Namespace(
+            algorithms=args.algorithms or "random,swoa,ncma,cma,ng-tbpsa,ng-ngopt,optuna-tpe",
+            functions=args.functions, instances=args.instances, dims=args.dims,
+            budgets=args.budgets or "20,100", workers=args.workers, reference=args.reference,
+            seeds=f"{args.seed_start}-{args.seed_start + (args.seeds or 1) - 1}", slow=[],
+            out=args.out, summarise_only=args.summarise_only, json=args.json))
+    args.budgets = args.budgets or "100,500"
+
     algs = [a.strip() for a in args.algorithms.split(",") if a.strip()] if args.algorithms else \
         [a for a in available() if a != "optuna-gp" or _has_torch()]
     budgets = _int_list(args.budgets, "--budgets")
@@ -95,7 +106,14 @@ def _register_noisy(sub: Any) -> None:
                        "noise-free regret at each algorithm's recommended point (95 %% CI).")
     p.add_argument("--algorithms", default=None,
                    help="comma-separated names (default: every available one)")
-    p.add_argument("--budgets", default="100,500", help="comma-separated evaluation budgets")
+    p.add_argument("--suite", default="thesis", choices=["thesis", "bbob-noisy"],
+                   help="thesis: J1/J2 (default); bbob-noisy: COCO f101-f130, regret at the "
+                   "recommendation, bootstrap CIs, wins, ECDF (pamtune.optim.suites)")
+    p.add_argument("--functions", default="101-130", help="bbob-noisy: function numbers (101-130)")
+    p.add_argument("--instances", default="1", help="bbob-noisy: COCO instances, e.g. 1-3")
+    p.add_argument("--dims", default="2", help="bbob-noisy: dimensions, e.g. 2,3,5")
+    p.add_argument("--budgets", default=None, help="comma-separated evaluation budgets (default "
+                   "100,500); with --suite bbob-noisy multiples of d (default 20,100)")
     p.add_argument("--seeds", type=int, default=20, help="paired seeds per algorithm (default 20)")
     p.add_argument("--seed-start", type=int, default=0,
                    help="first seed (default 0); report on seeds not used for development")
