@@ -153,3 +153,33 @@ def test_tune_a_plant_through_the_study():
                   bounds={"kp": (0.0, 10.0), "ki": (0.0, 200.0)}, duration_s=0.5)
     rec = res.recommended
     assert set(rec) >= {"kp", "ki"} and 0.0 <= rec["kp"] <= 10.0
+
+
+def test_hysteretic_plant_applies_the_prandtl_ishlinskii_operator():
+    """The effective pressure the muscle sees is the PI operator (numpy, pamtune.models.hysteresis)
+    of the regulator's pressure sequence, and the stroke shows a loop: higher on the way down."""
+    from pamtune.models import hysteresis as hy
+    p = pl.load("hysteretic-dmsp10")
+    # up then down: the set-point steps at t = 0 and the controller overshoots and comes back
+    r = pl.simulate(p, duration_s=1.0, record=1)
+    pm, pe = r.signals["pressure_gauge_pa"], r.signals["pressure_effective_pa"]
+    radii, w = hy.pi_radii(p["hysteresis.radius_pa"], p["hysteresis.spread"], 4)
+    ref, _ = hy.pi_operator(np.concatenate([[p["initial.pressure_pa"]], pm]), radii, w)
+    np.testing.assert_allclose(pe, ref[1:], rtol=1e-12, atol=1e-6)
+    assert np.max(np.abs(pe - pm)) > 0.5 * p["hysteresis.radius_pa"]   # the operator acts
+    nohyst = pl.simulate(p.replace({"hysteresis.radius_pa": 0.0}), duration_s=1.0)
+    assert nohyst.metrics["iae"] != r.metrics["iae"]
+
+
+def test_antagonistic_pair_is_symmetric_and_cocontraction_stiffens():
+    p = pl.load("antagonistic-pair")
+    still = pl.simulate(p, kp=0.0, ki=0.0, kd=0.0, duration_s=0.3)
+    assert still.metrics["final_y"] == 0.0 and still.status == "ok"   # c0 alone does not move the joint
+    up = pl.simulate(p, setpoint=10.0)
+    down = pl.simulate(p, setpoint=-10.0)
+    assert up.status == down.status == "ok"
+    assert 5.0 < up.metrics["final_y"] < 15.0 and -15.0 < down.metrics["final_y"] < -5.0
+    # higher co-contraction: stiffer joint, so the same differential command moves it less
+    b = pl.simulate_batch(p, kp=np.array([0.02, 0.02]), ki=0.0, kd=0.0, duration_s=1.0,
+                          inputs={"pair.cocontraction": np.array([0.3, 0.6])})
+    assert abs(b.final_y[1]) < abs(b.final_y[0])
