@@ -134,3 +134,48 @@ def test_broken_pipe_is_quiet(args):
 def test_every_parser_uses_the_clean_formatter():
     from pamtune.cli._common import CleanHelpFormatter
     assert all(p.formatter_class is CleanHelpFormatter for p in _all_parsers(build_parser()))
+
+
+def test_schedule_runs_without_out(tmp_path):
+    """The README's `pamtune schedule CONFIG --setpoints ...` works as written: --out has a default."""
+    p = subprocess.run([sys.executable, "-m", "pamtune", "schedule", "thesis-table1", "--setpoints", "0.01,0.02",
+                        "--budget", "4", "--batch", "4", "--no-joint", "--duration", "0.3"],
+                       capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "reports" / "schedule" / "schedule.csv").is_file()
+
+
+def test_readme_commands_parse():
+    """Every `pamtune ...` command in the README's command table names flags the parser knows."""
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    cmds = re.findall(r"^\| `(pamtune [^`]+)`", readme, flags=re.M)
+    assert len(cmds) >= 10
+    parsers = dict(_paths(build_parser()))
+    for cmd in cmds:
+        for alt in cmd.split(" / "):
+            words = alt.replace("[", " ").replace("]", " ").split()
+            words = words[1:] if words[0] == "pamtune" else [cmd.split()[1], *words]
+            path = tuple(w for w in words[:2] if w in {" ".join(p).split()[-1] for p in parsers if p})
+            chain = [parsers[()]]
+            for k in range(1, len(path) + 1):
+                if path[:k] in parsers:
+                    chain.append(parsers[path[:k]])
+            known = {o for p in chain for a in p._actions for o in a.option_strings}
+            for w in words:
+                if w.startswith("--"):
+                    assert w.split("=")[0] in known, f"README: `{alt}` uses {w}, unknown to `pamtune {' '.join(path)}`"
+
+
+def test_pyproject_license_is_spdx():
+    """`project.license` as a table makes setuptools print a 10-line deprecation warning per build
+    (28 lines in `make demo`); an SPDX string needs setuptools >= 77 in the build environment."""
+    import tomllib
+    from pathlib import Path
+
+    doc = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
+    assert isinstance(doc["project"]["license"], str)
+    req = [r for r in doc["build-system"]["requires"] if r.startswith("setuptools")]
+    assert req and int(req[0].split(">=")[1].split(".")[0]) >= 77

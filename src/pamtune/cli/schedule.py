@@ -31,7 +31,8 @@ def register(subparsers) -> None:
     p.add_argument("--duration", type=float, help="override scenario.duration_s [s]")
     p.add_argument("--eval-points", help="operating points for the comparison (default: table points + midpoints)")
     p.add_argument("--no-joint", action="store_true", help="do not tune the single best gain set (no comparison)")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--out", default="reports/schedule",
+                   help="output directory for the table and report (default reports/schedule)")
     add_json_flag(p)
     p.set_defaults(func=run)
 

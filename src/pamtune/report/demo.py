@@ -275,8 +275,7 @@ def step_map(p: ParameterSet, rep: DemoReport, n_axis: int = 41) -> None:
     # same order as the tuning step, so that optimiser j has marker colour C{j+1} as in its plots
     mark = {name: (r.recommended["kp"], r.recommended["ki"]) for name, r in tuned.items()}
     where = "the first optimiser's tuned kd" if tuned else "the set's own kd"
-    title = (f"IAE over kp, ki at kd = {kd:.3g} {lab.gain_unit('kd')} ({n_axis} x {n_axis})"
-             + (", tuned gains marked" if mark else ""))
+    title = f"IAE over kp, ki at kd = {kd:.3g} {lab.gain_unit('kd')}"
     fig = coarse_map_figure(p, objective="iae", kp=(box["kp"][0], box["kp"][1], n_axis),
                             ki=(box["ki"][0], box["ki"][1], n_axis), kd=kd, out_dir=rep.out_dir,
                             mark=mark or None, title=title)
@@ -291,7 +290,7 @@ def step_map(p: ParameterSet, rep: DemoReport, n_axis: int = 41) -> None:
     for ax in f.axes:
         if ax.get_label() == "<colorbar>":
             ax.set_ylabel(lab.objective_label("iae") + " (log scale)")
-    f.savefig(fig.path, dpi=130)
+    f.savefig(fig.path, dpi=130, bbox_inches="tight")
     plt.close(f)
     opt = {k: (float(v) if isinstance(v, (int, float, np.floating)) else v) for k, v in fig.optimum.items()
            if k != "index"}
@@ -353,7 +352,9 @@ def run_demo(out_dir: str | Path = "reports/demo", params: str | ParameterSet = 
     rep.timings_s["total"] = time.perf_counter() - t_all
     head = (f"# pamtune demo: {p.name}\n\n{p.extra.get('meta', {}).get('description', '')}\n\n"
             f"System: {_labels(p).system}; controlled output: {_labels(p).output_label}.\n\n"
-            f"Total {rep.timings_s['total']:.1f} s. Reproduce with `pamtune demo --out {out}`.\n\n")
+            f"Total {rep.timings_s['total']:.1f} s. Reproduce with `pamtune demo --out {out}"
+            + ("" if p.name == "thesis-table1" else f" --config {p.source if p.source and not p.source.startswith('<') else p.name}")
+            + (f" --steps {','.join(steps)}" if tuple(steps) != tuple(STEPS) else "") + "`.\n\n")
     (out / "README.md").write_text(head + "\n".join(rep.sections))
     (out / "summary.json").write_text(json.dumps(rep.to_dict(), indent=2, default=float))
     rep.files["summary"] = "README.md"

@@ -13,8 +13,9 @@ import numpy as np  # noqa: E402
 def response_window(results: Sequence, factor: float = 4.0, min_fraction: float = 0.02) -> float:
     """End of the time window in which the step responses of ``results`` happen [s after t0].
 
-    ``factor`` times the latest 98 % time (first entry into the 2 % band) of the responses that
-    reach it, at least ``min_fraction`` of the record; the whole record if none reaches it.
+    ``factor`` times the median 98 % time (first entry into the 2 % band) of the responses that
+    reach it (a single slow one does not stretch the window: the inset shows the whole record),
+    at least ``min_fraction`` of the record; the whole record if none reaches it.
     """
     t98 = []
     span = 0.0
@@ -32,7 +33,7 @@ def response_window(results: Sequence, factor: float = 4.0, min_fraction: float 
             t98.append(float(t[inside[0]] - t[0]))
     if not t98 or span <= 0:
         return span
-    return float(min(span, max(factor * max(t98), min_fraction * span)))
+    return float(min(span, max(factor * float(np.median(t98)), min_fraction * span)))
 
 
 def plot_response(results: Sequence, labels: Sequence[str] | None = None, path: str | None = None,
