@@ -150,3 +150,31 @@ def test_tune_and_cli_use_default_when_no_optimiser_is_named(monkeypatch):
 
     st = Study(Quad(), {"kp": (0, 1), "ki": (0, 1), "kd": (0, 1)}, budget=10)
     assert st.optimizer == po.DEFAULT and st.settings["optimizer"] == po.DEFAULT
+
+
+def test_deployed_score_is_the_mean_over_fresh_noise_realisations():
+    import pamtune
+    from pamtune.study import tune
+    from pamtune.study.evaluator import SimEvaluator
+    from pamtune.study.result import DEPLOY_K
+
+    params = pamtune.load_params("thesis-table1").replace({"scenario.duration_s": 0.3})
+    res = tune(params, optimizer="random", budget=8, batch=8, seed=2, noise={"sensor_std": 0.0005})
+    s = res.scores()
+    d = s["deployed"]["recommended"]
+    assert DEPLOY_K >= 100 and d["k"] == DEPLOY_K and d["failed"] == 0
+    assert d["ci"][0] < d["mean"] < d["ci"][1]
+    # by hand: the same K fresh realisations (ids never used by the study), their mean
+    ev = res._study.evaluator
+    x = np.array([list(res.recommended.values())])
+    c = ev.evaluate(np.repeat(x, DEPLOY_K, axis=0), [f"deploy:0:{j}" for j in range(DEPLOY_K)]).costs
+    assert d["mean"] == pytest.approx(float(np.mean(c)), rel=1e-12)
+    assert not set(res.trial_ids) & {f"deploy:0:{j}" for j in range(DEPLOY_K)}
+    assert d["mean"] != pytest.approx(s["recommended"], rel=1e-6), "noise in the loop changes the score"
+    out = res.to_dict()
+    assert out["deployed_objective"]["k"] == DEPLOY_K and "noise_free_objective" in out
+    assert "fresh noise realisations" in res.summary_markdown()
+    # a noise-free study has no deployed score (it equals the noise-free one)
+    quiet = tune(params, optimizer="random", budget=8, batch=8, seed=2)
+    assert quiet.scores()["deployed"] is None and quiet.to_dict()["deployed_objective"] is None
+    assert isinstance(ev, SimEvaluator)

@@ -249,13 +249,6 @@ def check_algorithms(algorithms: Sequence[str]) -> tuple[list[str], dict[str, st
     return ok, missing
 
 
-def checkpoints_bbob(budget: int, dim: int) -> list[int]:
-    """Evaluation counts at which the recommendation is scored: 10·d, 20·d, 50·d, 100·d, ...
-    below the budget, then the budget."""
-    cps = [m * dim for m in (10, 20, 50, 100, 200) if m * dim < budget]
-    return cps + [budget]
-
-
 def run_one_bbob(algorithm: str, fid: int, instance: int, dim: int, budget_mult: int, seed: int,
                  batch: int = 1, options: dict[str, Any] | None = None) -> dict[str, Any]:
     """One run of ``algorithm`` on a bbob-noisy problem.
@@ -290,7 +283,7 @@ def run_one_bbob(algorithm: str, fid: int, instance: int, dim: int, budget_mult:
     budget = int(budget_mult) * int(dim)
     prob = BBOBNoisy(fid, instance, dim, noise_seed=[seed, fid, instance, dim])
     opt = make(name, bounds=prob.bounds, seed=seed, noisy=True, budget=budget, **opts)
-    cps = checkpoints_bbob(budget, dim)
+    cps = [budget]  # one run per budget: budget-aware algorithms plan for the budget they get
     n, ci, t_opt, t_rec = 0, 0, 0.0, 0.0
     regrets: list[float] = []
     xr = opt.recommend()

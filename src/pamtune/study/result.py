@@ -22,9 +22,33 @@ THESIS_GAINS: list[dict[str, Any]] = [
 ]
 
 
+#: Fresh noise/variation realisations per deployed score (issue 14: K >= 100).
+DEPLOY_K = 200
+
+
+def _mean_ci(c: np.ndarray) -> dict[str, Any]:
+    """Mean of the finite costs with a 95 % t interval, and the count of failed realisations."""
+    from scipy import stats
+
+    fin = c[np.isfinite(c)]
+    out: dict[str, Any] = {"k": int(c.size), "failed": int(c.size - fin.size)}
+    if fin.size == 0:
+        return {**out, "mean": math.inf, "ci": [math.nan, math.nan]}
+    m = float(fin.mean())
+    h = float(stats.t.ppf(0.975, fin.size - 1) * fin.std(ddof=1) / math.sqrt(fin.size)) if fin.size > 1 else math.nan
+    return {**out, "mean": m, "ci": [m - h, m + h]}
+
+
 def _f(v: float) -> float | str:
     v = float(v)
     return v if math.isfinite(v) else ("inf" if v > 0 else ("-inf" if v < 0 else "nan"))
+
+
+def _dep_json(d: dict[str, Any] | None) -> dict[str, Any] | None:
+    if d is None:
+        return None
+    return {"mean": _f(d["mean"]), "ci": [_f(v) for v in d["ci"]], "k": d["k"], "failed": d["failed"],
+            "what": "expected objective over fresh noise realisations"}
 
 
 class TuneResult:
@@ -111,6 +135,27 @@ class TuneResult:
             return np.empty(0)
         return self.reference_evaluator().evaluate(X, [f"ref:{i}" for i in range(X.shape[0])]).costs
 
+    def deployed_cost(self, X: np.ndarray, k: int = DEPLOY_K) -> list[dict[str, Any]] | None:
+        """Expected objective of gains as deployed: each row of ``X`` re-run ``k`` times with fresh
+        realisations of the study's noise and run-to-run variation (trial ids ``deploy:i:j``,
+        never used by the study), in one simulator call.
+
+        Returns
+        -------
+        list of dict or None
+            Per row ``mean`` (over the finite costs), ``ci`` (95 % t interval), ``k``, ``failed``
+            (realisations whose run failed); None for a noise-free or a bench study.
+        """
+        from .evaluator import SimEvaluator
+
+        ev = self._study.evaluator
+        if not (isinstance(ev, SimEvaluator) and ev.noisy):
+            return None
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        ids = [f"deploy:{i}:{j}" for i in range(X.shape[0]) for j in range(int(k))]
+        c = ev.evaluate(np.repeat(X, int(k), axis=0), ids).costs.reshape(X.shape[0], int(k))
+        return [_mean_ci(row) for row in c]
+
     def _thesis_rows(self) -> list[dict[str, Any]]:
         if self.names != ["kp", "ki", "kd"]:
             return []
@@ -122,7 +167,10 @@ class TuneResult:
 
     def scores(self) -> dict[str, Any]:
         """Noise-free objective at the recommendation, the best observed point and the thesis's
-        gains (Tables 2 and 3), computed once in one simulator call."""
+        gains (Tables 2 and 3), computed once in one simulator call; for a noisy simulated study
+        also ``deployed``: the expected objective of the recommendation and of the best observed
+        point over :data:`DEPLOY_K` fresh noise realisations with a 95 % CI
+        (:meth:`deployed_cost`), which is what the user gets with the noise in the loop."""
         if self._scores is None:
             rows = self._thesis_rows()
             pts = [list(self.recommended.values())]
@@ -134,6 +182,9 @@ class TuneResult:
                 r["cost"] = float(v)
             self._scores = {"recommended": float(c[0]), "best_observed": float(c[1]) if bo else math.inf,
                             "thesis": rows}
+            dep = self.deployed_cost(np.array(pts[:2]))
+            self._scores["deployed"] = (None if dep is None else
+                                        {"recommended": dep[0], "best_observed": dep[1] if bo else None})
         return self._scores
 
     def convergence(self) -> dict[str, np.ndarray]:
@@ -163,8 +214,10 @@ class TuneResult:
             "bounds": {n: [float(lo), float(hi)] for n, (lo, hi) in zip(self.names, self._study.bounds)},
             "recommended": dict(self.recommended), "recommendation_rule": self.recommendation_rule,
             "noise_free_objective": _f(s["recommended"]),
+            "deployed_objective": _dep_json((s.get("deployed") or {}).get("recommended")),
             "best_observed": {**self.best_observed, "cost": _f(self.best_observed["cost"]),
-                              "noise_free_objective": _f(s["best_observed"])},
+                              "noise_free_objective": _f(s["best_observed"]),
+                              "deployed_objective": _dep_json((s.get("deployed") or {}).get("best_observed"))},
             "thesis": [{**r, "cost": _f(r["cost"])} for r in s["thesis"]],
             "evaluations": self.n_evaluations, "evaluated_this_run": self.n_evaluated,
             "replayed": self.n_replayed,
@@ -188,6 +241,15 @@ class TuneResult:
                  "", "## Recommendation", "",
                  f"**{g}** (rule `{self.recommendation_rule}`): noise-free {self.objective} = "
                  f"{s['recommended']:.6g}", ""]
+        dep = s.get("deployed")
+        if dep:
+            for key, what in (("recommended", "recommendation"), ("best_observed", "best observed point")):
+                d = dep.get(key)
+                if d:
+                    lines += [f"Deployed {what} (noise in the loop): expected {self.objective} = "
+                              f"{d['mean']:.6g} [95 % CI {d['ci'][0]:.6g}, {d['ci'][1]:.6g}] over "
+                              f"{d['k']} fresh noise realisations" +
+                              (f" ({d['failed']} failed runs excluded)" if d["failed"] else ""), ""]
         bo = self.best_observed
         if bo["gains"]:
             lines += [f"Best *observed* evaluation #{bo['eval']} (`{bo['trial_id']}`): "
