@@ -1,0 +1,62 @@
+"""examples/custom_plant/: a plant defined outside the package runs on the same harness, batches,
+metrics and tuning; its closed loop matches an independent ODE solution."""
+import runpy
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import pamtune.plants as pl
+
+EX = Path(__file__).resolve().parents[1] / "examples" / "custom_plant"
+
+
+@pytest.fixture(scope="module")
+def cylinder():
+    sys.path.insert(0, str(EX))
+    try:
+        mod = runpy.run_path(str(EX / "cylinder.py"))
+    finally:
+        sys.path.remove(str(EX))
+    plant = pl.register(mod["PLANT"])
+    return plant, pl.load(EX / "cylinder.toml")
+
+
+def test_custom_plant_closed_loop_matches_lsoda(cylinder):
+    plant, p = cylinder
+    kp, ki, T = 8.0, 40.0, 0.6
+    r = pl.simulate(p, kp=kp, ki=ki, kd=0.0, duration_s=T, dt_s=2e-5, method="rk4", record=50)
+    assert r.status == "ok" and np.max(np.abs(r.signals["u"])) < 1.0   # the PID never saturates
+    A = np.pi * p["cylinder.bore_m"] ** 2 / 4
+    sp = p["scenario.setpoint"]
+
+    def f(t, s):
+        x, v, pr, I, iae = s
+        e = sp - x
+        u = min(max(kp * e + ki * I, 0.0), 1.0)   # the valve's own clip (part of the plant)
+        force = pr * A - p["load.spring_n_per_m"] * x - p["load.damping_n_s_per_m"] * v
+        return [v, force / p["load.mass_kg"], (u * p["cylinder.p_max_pa"] - pr) / p["cylinder.tau_s"], e, abs(e)]
+
+    sol = solve_ivp(f, (0, T), [0, 0, 0, 0, 0], method="LSODA", rtol=1e-10, atol=1e-13, max_step=1e-4)
+    assert r.metrics["iae"] == pytest.approx(sol.y[4, -1], rel=1e-3)
+    assert r.metrics["final_y"] == pytest.approx(sol.y[0, -1], rel=1e-3)
+
+
+def test_custom_plant_batches_and_tunes(cylinder):
+    plant, p = cylinder
+    m = np.array([0.5, 1.0, 2.0])
+    b = pl.simulate_batch(p, inputs={"load.mass_kg": m}, objective="iae")
+    for i in range(3):
+        one = pl.simulate_batch(p, inputs={"load.mass_kg": m[i:i + 1]}, objective="iae")
+        assert one.cost[0] == b.cost[i]
+    assert b.t10[0] < b.t10[1] < b.t10[2]   # a heavier load rises more slowly
+    res = pl.tune(p, objective="iae", optimizer="random", budget=32, batch=32, seed=0)
+    lo, hi = np.array(pl.default_bounds(p)["kp"])
+    assert lo <= res.recommended["kp"] <= hi
+
+
+def test_example_script_runs_outside_the_package():
+    src = (EX / "run.py").read_text() + (EX / "cylinder.py").read_text()
+    assert "pamtune.plants" in src and "src/" not in src
