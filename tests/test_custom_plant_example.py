@@ -58,5 +58,10 @@ def test_custom_plant_batches_and_tunes(cylinder):
 
 
 def test_example_script_runs_outside_the_package():
-    src = (EX / "run.py").read_text() + (EX / "cylinder.py").read_text()
-    assert "pamtune.plants" in src and "src/" not in src
+    """run.py, in a fresh process, with the plant only in examples/: batch, metrics and tuning."""
+    import subprocess
+
+    out = subprocess.run([sys.executable, str(EX / "run.py")], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "64 instances" in out.stdout and "tuned gains" in out.stdout
+    assert not any(f.name.startswith("cylinder") for f in (Path(pl.__file__).parent).rglob("*"))
