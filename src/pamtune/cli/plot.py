@@ -15,15 +15,18 @@ def register(subparsers) -> None:
                     "A third swept axis becomes a grid of panels; fix further axes with --slice.",
         epilog="example: pamtune plot map.zarr --log --points trials.csv --recommended kp=812,ki=95 --out map.png")
     p.add_argument("store", help="Zarr store written by `pamtune sweep`")
-    p.add_argument("--out", help="image file (default: STORE without .zarr + .png)")
+    p.add_argument("--out", help="image file (default: the map's path with .png instead of .zarr)")
     p.add_argument("--slice", action="append", default=[], help="fix an axis: name=value (repeatable or comma list)")
-    p.add_argument("--log", action="store_true", help="logarithmic colour scale")
+    p.add_argument("--log", action="store_true", default=None,
+                   help="logarithmic colour scale (default for integral objectives such as iae)")
+    p.add_argument("--linear", dest="log", action="store_false", help="linear colour scale")
     p.add_argument("-x", help="axis on the horizontal direction (default: first swept axis)")
     p.add_argument("-y", help="axis on the vertical direction (default: second swept axis)")
     p.add_argument("--points", help="CSV of evaluated points with a header naming the axes (kp,ki[,...])")
     p.add_argument("--recommended", action="append", default=[],
                    help="a recommended point kp=..,ki=.. (repeatable)")
-    p.add_argument("--study", help="Optuna storage URL (sqlite:///runs.db) whose trials to overlay")
+    p.add_argument("--study", help="study whose trials to overlay, as `pamtune tune --study` takes it: a SQLite "
+                                    "file (runs.db) or an Optuna RDB URL")
     p.add_argument("--study-name", help="study name in --study")
     p.add_argument("--title", help="figure title")
     add_json_flag(p)
@@ -37,7 +40,10 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..sweep.maps import load_study_points, open_map, parse_assignments, read_points_csv
-    m = open_map(args.store)
+    import sys
+    m = open_map(args.store, warn=False)
+    for note in m.notes:   # an unfinished sweep: say so, draw what there is
+        print(f"pamtune plot: warning: {note}", file=sys.stderr)
     fixed: dict[str, float] = {}
     for s in args.slice:
         fixed.update(parse_assignments(s, "--slice"))

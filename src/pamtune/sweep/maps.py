@@ -101,13 +101,68 @@ class SweepMap:
         return SweepMap(self.values[t], coords, self.objective, None if self.status is None else self.status[t],
                         consts, {k: v[t] for k, v in self.metrics.items()}, self.meta, list(self.notes))
 
+    @property
+    def unit(self) -> str:
+        """The objective's unit, with the output unit of the system filled in (``"m s"`` for IAE
+        of a linear muscle, ``"deg s"`` for an arm); empty when unknown."""
+        from .. import objectives as _obj
+        try:
+            u = _obj.get(self.objective).unit
+        except Exception:
+            return ""
+        out = _measurement_unit(self.meta)
+        import re
+        return re.sub(r"\bunit\b", out, u) if out else u
+
+    def value_label(self) -> str:
+        """``"IAE [m s]"``: the colour bar's (or 1-D plot's) label."""
+        name = self.objective.upper() if self.objective in ("iae", "itae", "ise") else self.objective
+        return f"{name} [{self.unit}]" if self.unit else name
+
+    def axis_label(self, name: str) -> str:
+        """``"kp [1/m]"``: an axis's name with the unit of the field it sweeps (as the parameter
+        set's spec gives it; units of a per-unit output are those of the set's output)."""
+        key = None
+        for a in (self.meta.get("grid") or {}).get("axes", []):
+            if a.get("name") == name:
+                key = a.get("key")
+        if key is None:
+            from .grid import _resolve
+            try:
+                key = _resolve(name, name)
+            except Exception:
+                return name
+        from ..params.spec import FIELD_BY_KEY
+        f = FIELD_BY_KEY.get(key)
+        unit = getattr(f, "unit", "") if f is not None else ("m" if key == "initial_y" else "")
+        out = _measurement_unit(self.meta)
+        import re
+        if unit and out:
+            unit = re.sub(r"\bunit\b", out, unit)
+            output_relative = key.startswith("controller.") or key in ("initial_y", "scenario.setpoint")
+            if out == "deg" and output_relative:   # gains and set-points are per output unit
+                unit = re.sub(r"\bm\b", "deg", unit)
+        return f"{name} [{unit}]" if unit and unit != "-" else name
+
+    def default_log(self) -> bool:
+        """Whether :meth:`plot` uses a logarithmic colour scale by default."""
+        from .. import objectives as _obj
+        try:
+            if _obj.get(self.objective).cap_metric is not None:
+                return True
+        except Exception:
+            pass
+        v = np.asarray(self.values)
+        pos = v[np.isfinite(v) & (v > 0)]
+        return bool(pos.size and (v[np.isfinite(v)] > 0).all() and pos.max() > 100 * pos.min())
+
     def to_dict(self) -> dict[str, Any]:
         return {"objective": self.objective, "axes": self.axes, "shape": list(self.shape),
                 "constants": self.constants, "optimum": self.optimum(),
                 "computed": int(self.computed.sum()), "capped": int(self.capped.sum())}
 
     # ------------------------------------------------------------------ plotting
-    def plot(self, path: str | None = None, *, points: Any = None, recommended: Any = None, log: bool = False,
+    def plot(self, path: str | None = None, *, points: Any = None, recommended: Any = None, log: bool | None = None,
              x: str | None = None, y: str | None = None, title: str | None = None, max_panels: int = 12,
              marks: Mapping[str, Any] | None = None):
         """Heatmap of the objective over two axes (fig. 41) with the grid optimum marked.
@@ -121,8 +176,10 @@ class SweepMap:
             y axes; mappings are keyed by axis name.
         recommended : same forms, optional
             Recommended points (black triangles, as the SA solutions of fig. 41).
-        log : bool
-            Logarithmic colour scale.
+        log : bool, optional
+            Logarithmic colour scale. Default (None): logarithmic for integral objectives (iae,
+            itae, ise: they span decades, and a linear scale shows a uniformly dark map) and for
+            positive values spanning more than two decades; linear otherwise.
         x, y : str, optional
             Axis names for the horizontal and vertical direction (default: the first two axes).
             A third swept axis becomes a grid of panels, one per value (at most ``max_panels``,
@@ -161,6 +218,8 @@ class SweepMap:
         else:
             panels = [(None, self)]
         fin = np.isfinite(self.values)
+        if log is None:
+            log = self.default_log()
         vmin = float(np.nanmin(self.values[fin])) if fin.any() else 1.0
         vmax = float(np.nanmax(self.values[fin])) if fin.any() else 1.0
         if log:
@@ -207,15 +266,15 @@ class SweepMap:
                         mew=1.0, label=f"{lab} ({x}={xy[0]:.4g}, {y}={xy[1]:.4g})" + ("" if inside else ": outside"))
             ax.set_xlim(_edges(m.coords[x])[[0, -1]])
             ax.set_ylim(_edges(m.coords[y])[[0, -1]])
-            ax.set_xlabel(x)
-            ax.set_ylabel(y)
+            ax.set_xlabel(self.axis_label(x))
+            ax.set_ylabel(self.axis_label(y))
             ax.set_title(label or (title or _default_title(self)), fontsize=10)
             ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
         for k in range(n, nrow * ncol):
             axs[k // ncol][k % ncol].axis("off")
         if mesh is not None:
             cb = fig.colorbar(mesh, ax=axs.ravel().tolist(), shrink=0.9)
-            cb.set_label(self.objective + (" (log scale)" if log else "") +
+            cb.set_label(self.value_label() + (", log scale" if log else "") +
                          ("; white contour: capped, lower bound" if self.capped.any() else ""))
         if rest and title:
             fig.suptitle(title)
@@ -236,8 +295,10 @@ class SweepMap:
         if opt:
             ax.plot(opt[name], opt["cost"], "o", mfc="none", mec="red", ms=10, label=f"optimum {name}={opt[name]:g}")
             ax.legend()
-        ax.set_xlabel(name)
-        ax.set_ylabel(self.objective)
+        if self.default_log() and np.any(np.asarray(self.values) > 0):
+            ax.set_yscale("log")
+        ax.set_xlabel(self.axis_label(name))
+        ax.set_ylabel(self.value_label())
         ax.set_title(title or _default_title(self))
         if path is not None:
             fig.savefig(path, dpi=130)
@@ -246,6 +307,25 @@ class SweepMap:
 
 
 _MARKERS = ("^", "s", "D", "v", "P", "X", "h", "<", ">")
+
+
+def _measurement_unit(meta: Mapping[str, Any]) -> str:
+    """The output unit (``m`` or ``deg``) of the system a map was computed for, from its metadata."""
+    if meta.get("unit"):
+        return str(meta["unit"])
+    load = None
+    cfg = meta.get("sweep_config")
+    if isinstance(cfg, Mapping):
+        load = cfg.get("params", {}).get("load", {}).get("type")
+    if load is None and meta.get("config_toml"):
+        import tomllib
+        try:
+            load = tomllib.loads(meta["config_toml"]).get("load", {}).get("type")
+        except Exception:
+            load = None
+    if load is None:
+        return ""
+    return "m" if load == "mass_spring" else "deg"
 
 
 def _default_title(m: SweepMap) -> str:
@@ -409,7 +489,7 @@ def coarse_map(params: ParameterSet | str, *, kp: Any = "0:1000:50", ki: Any = "
         values[sl] = out[0]
         status[sl] = out[1]
     return SweepMap(values, grid.coords(), objective, status, {a.name: a.values[0] for a in grid.constants},
-                    meta={"grid_spec": grid.spec, "config_name": p.name, "cap": cap})
+                    meta={"grid_spec": grid.spec, "config_name": p.name, "cap": cap, "unit": p.measurement_unit})
 
 
 @dataclass
@@ -525,7 +605,10 @@ def parse_assignments(text: str, field: str = "--recommended") -> dict[str, floa
 
 
 def load_study_points(storage: str, study_name: str | None) -> tuple[dict[str, np.ndarray], list[dict[str, float]]]:
-    """Evaluated and recommended points of an Optuna study (RDB storage, e.g. ``sqlite:///runs.db``).
+    """Evaluated and recommended points of an Optuna study.
+
+    ``storage`` is spelled as ``pamtune tune --study`` takes it: a SQLite file (``runs.db``) or an RDB
+    URL (``sqlite:///runs.db``). ``study_name`` may be left out when the storage holds one study.
 
     Evaluated points are the complete trials' params; recommended points come from the study's
     user attribute ``"recommended"`` (``{"gains": {...}, ...}`` as :mod:`pamtune.study` writes it,
@@ -536,9 +619,26 @@ def load_study_points(storage: str, study_name: str | None) -> tuple[dict[str, n
         import optuna
     except ImportError:  # pragma: no cover
         raise ConfigError("--study", storage, "optuna installed (pip install optuna)") from None
+    import os
+
+    from ..study.storage import storage_url
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    if "://" not in str(storage) and not os.path.isfile(str(storage)):   # never create an empty database
+        raise ConfigError("--study", storage, "the SQLite file of a study (`pamtune tune ... --study runs.db`) "
+                                              "or an Optuna RDB URL (sqlite:///runs.db)")
+    url = storage_url(storage)          # the same spellings as `pamtune tune --study`
     try:
-        st = optuna.load_study(study_name=study_name, storage=storage)
+        names = optuna.get_all_study_names(storage=url)
+    except Exception as exc:
+        raise ConfigError("--study", storage, f"an Optuna storage ({type(exc).__name__}: {exc})") from None
+    if study_name is None and len(names) != 1:
+        raise ConfigError("--study-name", None, ("one of the studies in it: " + ", ".join(names)) if names else
+                          f"a storage that holds a study ({storage} holds none)")
+    if study_name is not None and study_name not in names:
+        raise ConfigError("--study-name", study_name, "one of the studies in " + str(storage) + ": "
+                          + (", ".join(names) or "(none)"))
+    try:
+        st = optuna.load_study(study_name=study_name or names[0], storage=url)
     except Exception as exc:
         raise ConfigError("--study", storage, f"an Optuna storage with study {study_name!r} ({exc})") from None
     trials = [t for t in st.trials if t.state == optuna.trial.TrialState.COMPLETE]

@@ -229,6 +229,7 @@ class SweepStore:
             "chunk_grid": list(cgrid),
             "config_toml": params.to_toml(),
             "sweep_config": dict(config),
+            "unit": params.measurement_unit,
             "config_name": params.name,
             "config_source": params.source,
             "pamtune_version": __version__,
