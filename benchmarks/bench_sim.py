@@ -12,11 +12,21 @@ Prints Markdown tables (or one JSON object with ``--json``):
    ``control.nlsys`` simulated by ``control.input_output_response``: time per simulation and its IAE
    against pamtune's;
 4. step-size convergence: IAE at dt = 1e-4 ... 1e-5 s (Euler and RK4) against RK4 at 1e-6 s, with
-   the controller at a fixed 10 kHz.
+   the controller at a fixed 10 kHz;
+5. the plant harness (issues 11, 12; ``--harness`` runs only this): the CPU model and its SIMD
+   flags; the compiler's own output (numba ``inspect_asm``) of each compiled harness, counting packed
+   double arithmetic on ymm/zmm registers (vectorised lanes) against scalar ``...sd`` arithmetic;
+   instance-steps per CPU-second on one thread for every shipped plant, the classic kernel on the
+   same Table 1 batch, and the hand-vectorised C port of ``../shared/bench/cport.c`` (built here
+   with gcc, same gains, same CPU-time measure) with the ratio to it.
+
+CPU time (``time.process_time`` of the one working thread) is what is compared: on a machine
+shared with other jobs it is far less disturbed than wall time (the C port's figure under load 9
+on 2 cores was within 2 % of its idle figure).
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_sim.py [--quick] [--json]
+    .venv/bin/python benchmarks/bench_sim.py [--quick] [--json] [--harness]
 """
 from __future__ import annotations
 
@@ -131,11 +141,131 @@ def convergence(duration_s: float) -> list[dict]:
     return rows
 
 
+def cpu_info() -> dict:
+    """CPU model and the SIMD flags that matter for the kernel."""
+    model, flags = platform.processor() or "?", set()
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+            elif line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    simd = [f for f in ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512dq", "avx512vl") if f in flags]
+    return {"model": model, "simd": simd}
+
+
+def _cport_rate(n: int, steps: int) -> float | None:
+    """M instance-steps per CPU-second of the C port of ../shared/bench (None without gcc or the port)."""
+    import ctypes
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parents[2] / "shared" / "bench"
+    if not (here / "cport.c").is_file() or shutil.which("gcc") is None:
+        return None
+    z = np.load(here / "table1_row.npz")
+    g = _gains(n, 5)
+    P = np.tile(z["row"], (n, 1))
+    for k in ("kp", "ki", "kd"):
+        P[:, int(z[k])] = g[k]
+    P = np.ascontiguousarray(P)
+    with tempfile.TemporaryDirectory() as tmp:
+        so = os.path.join(tmp, "libcport.so")
+        subprocess.run(["gcc", "-O3", "-march=native", "-ffast-math", "-fopenmp", "-shared", "-fPIC", "-DFAITHFUL=0",
+                        str(here / "cport.c"), "-o", so, "-lm"], check=True)
+        L = ctypes.CDLL(so)
+        dp = ctypes.POINTER(ctypes.c_double)
+        L.cport_run.argtypes = [dp, ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_int, dp]
+        out = np.empty((n, 16))
+        best = math.inf
+        for _ in range(3):
+            c0 = time.process_time()
+            L.cport_run(P.ctypes.data_as(dp), n, steps, float(z["dt"]), 1, out.ctypes.data_as(dp))
+            best = min(best, time.process_time() - c0)
+    return n * steps / best / 1e6
+
+
+def harness_section(quick: bool, asm_all: bool = True) -> dict:
+    """Section 5: vector registers in the compiled code and throughput of every shipped plant."""
+    import pamtune.plants as pl
+    from pamtune.sim import harness as H
+
+    out: dict = {"cpu": cpu_info(), "plants": []}
+    n = 512 if quick else 2048
+    dur = 0.2 if quick else 0.5
+    sets = {"pam-valves": "thesis-table1", **{v: k for k, v in pl.available_sets().items() if v != "pam-valves"}}
+    for plant_name, set_name in sets.items():
+        p = pl.load(set_name)
+        g = _gains(n)
+        scale = {k: float(p[f"controller.{k}"]) for k in ("kp", "ki", "kd")}
+        gains = {k: scale[k] * (0.5 + np.random.default_rng(1).random(n)) for k in scale} \
+            if plant_name != "pam-valves" else g
+        t0 = time.perf_counter()
+        pl.simulate_batch(p, duration_s=0.01, threads=1, **{k: v[:8] for k, v in gains.items()})
+        first = time.perf_counter() - t0
+        steps = round(dur / p["simulation.dt_s"])
+        best = math.inf
+        for _ in range(3):
+            c0 = time.process_time()
+            pl.simulate_batch(p, duration_s=dur, threads=1, **gains)
+            best = min(best, time.process_time() - c0)
+        c = next(c for c in H._COMPILED.values() if c.key[0] == id(pl.get(plant_name)))
+        row = {"plant": plant_name, "set": set_name, "states": len(pl.get(plant_name).states),
+               "width": c.width, "rows": H.touched_rows(pl.get(plant_name)), "first_call_s": first,
+               "Msteps_per_cpu_s": n * steps / best / 1e6}
+        if asm_all or plant_name == "pam-valves":
+            row["asm"] = H.vector_report(c)
+        out["plants"].append(row)
+    # the classic kernel and the C port on the same Table 1 batch (same gains, 1 thread, CPU time)
+    p = pamtune.load_params("thesis-table1")
+    g = _gains(n)
+    simulate_batch(p, duration_s=0.01, threads=1, **g)
+    steps = round(dur / p["simulation.dt_s"])
+    best = math.inf
+    for _ in range(3):
+        c0 = time.process_time()
+        simulate_batch(p, duration_s=dur, threads=1, **g)
+        best = min(best, time.process_time() - c0)
+    out["classic_kernel_Msteps_per_cpu_s"] = n * steps / best / 1e6
+    out["cport_Msteps_per_cpu_s"] = _cport_rate(n, steps)
+    return out
+
+
+def print_harness(h: dict) -> None:
+    cpu = h["cpu"]
+    print(f"## plant harness\n\nCPU: {cpu['model']}; SIMD: {' '.join(cpu['simd'])}\n")
+    print("| plant | set | states | width x rows | first call [s] | M inst-steps per CPU-s (1 thread) | "
+          "packed ymm / zmm / scalar arithmetic, vdivpd, vsqrtpd |")
+    print("|---|---|---|---|---|---|---|")
+    for r in h["plants"]:
+        a = r.get("asm")
+        asm = f"{a['packed_ymm']} / {a['packed_zmm']} / {a['scalar']}, {a['vdivpd']}, {a['vsqrtpd']}" if a else "-"
+        print(f"| {r['plant']} | {r['set']} | {r['states']} | {r['width']} x {r['rows']} | {r['first_call_s']:.2f} | "
+              f"{r['Msteps_per_cpu_s']:.1f} | {asm} |")
+    t1 = h["plants"][0]["Msteps_per_cpu_s"]
+    ck, cp = h["classic_kernel_Msteps_per_cpu_s"], h["cport_Msteps_per_cpu_s"]
+    print(f"\nTable 1 (thesis-table1, PID every step): harness {t1:.1f}, classic kernel {ck:.1f}"
+          + (f", C port {cp:.1f} M inst-steps per CPU-s: harness / C = {t1 / cp:.2f} (target 0.8)" if cp else
+             " (C port not built: no gcc or ../shared/bench)") + "\n")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller batches, shorter peer run")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--harness", action="store_true", help="only section 5 (the plant harness)")
     a = ap.parse_args(argv)
+    if a.harness:
+        h = harness_section(a.quick) | {"load_avg": os.getloadavg()}
+        if a.json:
+            print(json.dumps(h, indent=2))
+        else:
+            print(f"# bench_sim --harness (load average {h['load_avg'][0]:.1f}, {os.cpu_count()} CPUs)\n")
+            print_harness(h)
+        return 0
     p = pamtune.load_params("thesis-table1")
     p_1k = p.replace({"controller.rate_hz": 1000.0})
     res: dict = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
@@ -147,6 +277,7 @@ def main(argv: list[str] | None = None) -> int:
     res["batch_1000_s"] = {th: throughput(1000, th, p, repeats=2)["wall_s"] for th in (1, 2)}
     res["python_control"] = python_control_peer(0.5 if a.quick else 2.0)
     res["convergence_1s"] = convergence(1.0)
+    res["harness"] = harness_section(a.quick)
     res["machine"]["load_avg_end"] = os.getloadavg()
     if a.json:
         print(json.dumps(res, indent=2))
@@ -168,6 +299,8 @@ def main(argv: list[str] | None = None) -> int:
     print("| method | dt [s] | errors [%] | max abs [%] |\n|---|---|---|---|")
     for r in res["convergence_1s"]:
         print(f"| {r['method']} | {r['dt_s']:g} | {', '.join(f'{e:+.2f}' for e in r['err_pct'])} | {r['max_abs_err_pct']:.2f} |")
+    print()
+    print_harness(res["harness"])
     return 0
 
 
