@@ -253,7 +253,7 @@ def test_trial_ids_deterministic_and_protocol_safe():
     ({"seed": -1}, "seed"),
     ({"objective": "nope"}, "objective"),
     ({"optimizer": "nope"}, "optimizer"),
-    ({"options": {"no_such_option": 1}}, "option swoa.no_such_option"),
+    ({"optimizer": "swoa", "options": {"no_such_option": 1}}, "option swoa.no_such_option"),
 ])
 def test_bad_arguments_name_field_and_value(params, kw, field):
     args = {"budget": 8, "batch": 8, **kw}
