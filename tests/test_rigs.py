@@ -15,7 +15,7 @@ import pytest
 from pamtune.errors import ConfigError, DataError
 from pamtune.models import creep, hysteresis as hy, regulator
 from pamtune.rigs.fit import fit_rig, loop_widths, transient_figures, validate_rig
-from pamtune.rigs.recording import RecordingSpec, read_recording
+from pamtune.rigs.recording import RecordingSpec, read_recording, with_sample_period
 from pamtune.rigs.rig import load_rig, rig_from_dict
 from pamtune.rigs.simulate import replay, replay_regulator
 
@@ -108,6 +108,10 @@ def test_duplicate_cycles_dropped_and_named(tmp_path):
     with pytest.raises(ConfigError, match="copy of cycle 2"):
         rec.select("cycle:3")
     assert rec.select("cycle:2").sum() == 3
+    spec = _spec({"command": "u", "pressure": {"column": "p", "unit": "bar"}}, sample_period_s=0.6)
+    np.testing.assert_allclose(read_recording(f, with_sample_period(spec, 1.5)).signals["time"][:3], [0, 1.5, 3.0])
+    with pytest.raises(ConfigError, match="--sample-period"):
+        with_sample_period(spec, 0.0)
 
 
 @need_real

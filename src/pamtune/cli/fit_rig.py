@@ -18,6 +18,8 @@ from ._common import print_json
 def add_arguments(s: argparse.ArgumentParser) -> None:
     """Options only the rig path uses (added to ``pamtune fit dynamic``)."""
     s.add_argument("--part", metavar="SEL", help="rig recordings: rows to fit: all, cycle:N[,M], phase:fill|vent, rows:A:B")
+    s.add_argument("--sample-period", type=float, metavar="S", help="rig recordings: settle time of a quasi-static "
+                   "recording [s] (overrides the rig file's recording.sample_period_s)")
 
 
 def run_rig(args: argparse.Namespace, default_fit: str) -> int:
@@ -26,7 +28,7 @@ def run_rig(args: argparse.Namespace, default_fit: str) -> int:
 
     from ..errors import ConfigError
     from ..rigs.fit import fit_rig, plot_replay
-    from ..rigs.recording import read_recording
+    from ..rigs.recording import read_recording, with_sample_period
     from ..rigs.rig import load_rig
     from ..rigs.simulate import replay
 
@@ -34,7 +36,7 @@ def run_rig(args: argparse.Namespace, default_fit: str) -> int:
         raise ConfigError("recording", args.recording, "one recording per rig fit")
     rig = load_rig(args.config)
     names = None if args.fit == default_fit else [k.strip() for k in args.fit.split(",") if k.strip()]
-    rec = read_recording(args.recording[0], rig.recording)
+    rec = read_recording(args.recording[0], with_sample_period(rig.recording, getattr(args, "sample_period", None)))
     progress = None if args.json or not sys.stderr.isatty() else (lambda m: print(m, file=sys.stderr))
     fit = fit_rig(rig, rec, part=getattr(args, "part", None), names=names, n_starts=args.starts, seed=args.seed,
                   progress=progress)

@@ -25,6 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("fitted", help="fitted rig TOML (pamtune fit dynamic ... --config RIG.toml --out FITTED.toml)")
     s.add_argument("recording", help="recording in the rig's format")
     s.add_argument("--part", metavar="SEL", help="rows to score: all, cycle:N[,M], phase:fill|vent, rows:A:B")
+    s.add_argument("--sample-period", type=float, metavar="S", help="settle time of a quasi-static recording [s] when it "
+                   "differs from the rig file's recording.sample_period_s (e.g. a staircase with 1000 ms settles)")
     s.add_argument("--no-reestimate", action="store_true", help="keep the per-recording parameters as fitted")
     s.add_argument("--plot", metavar="PNG", help="plot measured vs predicted")
     add_json_flag(s)
@@ -35,13 +37,13 @@ def run(args: argparse.Namespace) -> int:
     """Run ``pamtune validate``."""
     from ..errors import ConfigError
     from ..rigs.fit import plot_replay, validate_rig
-    from ..rigs.recording import read_recording
+    from ..rigs.recording import read_recording, with_sample_period
     from ..rigs.rig import is_rig_file, load_rig
 
     if not is_rig_file(args.fitted):
         raise ConfigError("FITTED", args.fitted, "a fitted rig TOML file (with a [recording] table)")
     rig = load_rig(args.fitted)
-    rec = read_recording(args.recording, rig.recording)
+    rec = read_recording(args.recording, with_sample_period(rig.recording, args.sample_period))
     res = validate_rig(rig, rec, part=args.part, reestimate=not args.no_reestimate)
     pred, mask = res.pop("_pred"), res.pop("_mask")
     res["fitted"] = str(args.fitted)

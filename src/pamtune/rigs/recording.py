@@ -295,6 +295,19 @@ class Recording:
         raise ConfigError("--part", part, "all, cycle:N[,M], phase:NAME or rows:A:B")
 
 
+def with_sample_period(spec: RecordingSpec, period: float | None) -> RecordingSpec:
+    """``spec`` with another quasi-static sample period [s] (``None``: unchanged)."""
+    if period is None:
+        return spec
+    if not (isinstance(period, (int, float)) and math.isfinite(period) and period > 0):
+        raise ConfigError("--sample-period", period, "a number > 0 [s]")
+    if "time" in spec.columns:
+        raise ConfigError("--sample-period", period, "only for recordings without a time column (this rig maps one)")
+    import dataclasses
+
+    return dataclasses.replace(spec, sample_period_s=float(period))
+
+
 def _split(line: str, sep: str) -> list[str]:
     if sep.strip() == "":
         return line.split()
