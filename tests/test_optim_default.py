@@ -178,3 +178,21 @@ def test_deployed_score_is_the_mean_over_fresh_noise_realisations():
     quiet = tune(params, optimizer="random", budget=8, batch=8, seed=2)
     assert quiet.scores()["deployed"] is None and quiet.to_dict()["deployed_objective"] is None
     assert isinstance(ev, SimEvaluator)
+
+
+def test_study_batch_is_at_most_one_cma_generation():
+    from pamtune.study.runner import Study
+
+    class Quad:
+        names = ["kp", "ki", "kd"]
+        noisy = True
+        preferred_batch = 64
+
+        def evaluate(self, X, trial_ids):  # pragma: no cover - not called here
+            raise AssertionError
+
+    b = {"kp": (0, 1), "ki": (0, 1), "kd": (0, 1)}
+    st = Study(Quad(), b, optimizer="ncma", budget=100)
+    assert st.batch == po.make("ncma", [(0, 1)] * 3, noisy=True).natural_batch == 2 * (4 + int(3 * np.log(3)))
+    assert Study(Quad(), b, optimizer="ncma", budget=100, batch=64).batch == 64  # explicit wins
+    assert Study(Quad(), b, optimizer="swoa", budget=100).batch == 64

@@ -85,6 +85,11 @@ class CMAThenSWOA(Optimizer):
         self.phase = 2
         self.recommendation_rule = sw.recommendation_rule
 
+    @property
+    def natural_batch(self) -> int:
+        """One CMA generation (SWOA's windows take any batch)."""
+        return int(self._cma._es.popsize)
+
     def _active(self) -> Optimizer:
         return self._swoa if self.phase == 2 else self._cma
 

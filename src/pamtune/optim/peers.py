@@ -353,6 +353,12 @@ class PyCMA(Optimizer):
         self.generation += 1
         self._new_generation()
 
+    @property
+    def natural_batch(self) -> int:
+        """Points per ask that fill one generation without repeats (a study asks at most this
+        many when its batch is not set)."""
+        return int(self._es.popsize)
+
     def _done(self) -> bool:
         return bool(self._es.stop())
 

@@ -206,7 +206,8 @@ class Study:
     budget : int
         Total evaluations of the study (including stored ones).
     batch : int or None
-        Points per ask (``None``: ``evaluator.preferred_batch`` or 1).
+        Points per ask (``None``: ``evaluator.preferred_batch`` or 1, at most the optimiser's
+        ``natural_batch`` where it declares one, e.g. a CMA-ES population).
     seed : int
         Optimiser seed.
     options : mapping, optional
@@ -241,6 +242,7 @@ class Study:
             raise ConfigError("optimizer", optimizer, "one of " + ", ".join(optim.available()))
         self.optimizer = optimizer
         self.budget = _check_int("budget", budget, 1)
+        batch_given = batch
         if batch is None:
             batch = int(getattr(evaluator, "preferred_batch", 1))
         self.batch = _check_int("batch", batch, 1)
@@ -254,7 +256,9 @@ class Study:
         self.noisy = bool(evaluator.noisy)
         self.takeover = takeover
         # validate the optimiser settings now (ConfigError naming the option)
-        self._make_optimizer()
+        natural = getattr(self._make_optimizer(), "natural_batch", None)
+        if batch_given is None and natural:  # e.g. a CMA-ES generation: asking more repeats it
+            self.batch = min(self.batch, int(natural))
         config_toml = self.params.to_toml() if self.params is not None else ""
         describe = getattr(evaluator, "describe", None)
         self.settings = _jsonable({
