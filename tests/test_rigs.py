@@ -221,7 +221,7 @@ TRUE_A = {"load.force_n": 180.0, "muscle.braid_angle_deg": 16.0, "muscle.bladder
 
 
 @need_real
-def test_fit_recovers_known_parameters_of_a_staircase():
+def test_fit_recovers_known_parameters_of_a_staircase(tmp_path):
     rig, truth, rec = _synthetic_staircase(TRUE_A)
     names = ["load.force_n", "muscle.braid_angle_deg", "hysteresis.radius_pa", "hysteresis.spread"]
     start = rig.with_values({**TRUE_A, "load.force_n": 120.0, "muscle.braid_angle_deg": 20.0,
@@ -234,6 +234,13 @@ def test_fit_recovers_known_parameters_of_a_staircase():
     # validation on a cycle not fitted: the structure is right, so it predicts it
     v = validate_rig(fit.rig, rec, part="cycle:4")
     assert v["signals"]["position"]["nrmse"] < 1e-3
+    # the fitted rig file round-trips: the same prediction from the written TOML
+    path = tmp_path / "fitted.toml"
+    fit.write_toml(str(path))
+    again = load_rig(path)
+    assert again.fitted["part"] == "cycle:1" and set(again.fitted["estimates"]) == set(names)
+    np.testing.assert_allclose(replay(again, rec).signals["position"], replay(fit.rig, rec).signals["position"],
+                               rtol=0, atol=1e-12)
 
 
 @need_real

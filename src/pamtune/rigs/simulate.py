@@ -78,7 +78,7 @@ class Replay:
     segments: list[tuple[int, int]] = field(default_factory=list)
 
 
-def equilibrium_table(rig: Rig, p_max_pa: float, n: int = 400) -> tuple[np.ndarray, np.ndarray]:
+def equilibrium_table(rig: Rig, p_max_pa: float, n: int = 300) -> tuple[np.ndarray, np.ndarray]:
     """Quasi-static muscle length [m] against gauge pressure [Pa] on ``[0, p_max_pa]``.
 
     Solves ``T(p, l) + braid_tension(l) - F_load(l) = 0`` by bisection on
@@ -97,7 +97,7 @@ def equilibrium_table(rig: Rig, p_max_pa: float, n: int = 400) -> tuple[np.ndarr
     def f(ll):
         return model.force(p, ll) + braid_tension(ll, l0, kb) - W - kl * (l0 - ll)
 
-    for _ in range(56):
+    for _ in range(44):   # 2^-44 of the bracket: far below a micrometre
         mid = 0.5 * (lo + hi)
         pos = f(mid) > 0.0
         hi = np.where(pos, mid, hi)
