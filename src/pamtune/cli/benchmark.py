@@ -32,7 +32,6 @@ def run_noisy(args: argparse.Namespace) -> int:
     import os
     import sys
 
-    from ..optim import available
     from ..optim.benchmark import load_journal, markdown_table, plot_regret, run_benchmark, summarise
 
     if args.suite == "bbob-noisy":  # COCO f101-f130 (pamtune.optim.suites, area: optimisers)
@@ -46,8 +45,12 @@ def run_noisy(args: argparse.Namespace) -> int:
             out=args.out, summarise_only=args.summarise_only, json=args.json))
     args.budgets = args.budgets or "100,500"
 
-    algs = [a.strip() for a in args.algorithms.split(",") if a.strip()] if args.algorithms else \
-        [a for a in available() if a != "optuna-gp" or _has_torch()]
+    if args.algorithms:
+        algs = [a.strip() for a in args.algorithms.split(",") if a.strip()]
+    else:
+        algs = default_algorithms(args.full)
+    if args.seeds is None:
+        args.seeds = FULL_SEEDS if args.full else QUICK_SEEDS
     budgets = _int_list(args.budgets, "--budgets")
     problems = [p.strip() for p in args.problems.split(",") if p.strip()]
     if args.seeds < 1:
@@ -58,7 +61,13 @@ def run_noisy(args: argparse.Namespace) -> int:
         raise ConfigError("--workers", args.workers, "an integer >= 1")
     if args.out:
         os.makedirs(args.out, exist_ok=True)
-    progress = (not args.json) and not args.no_progress and sys.stderr.isatty()
+    # a bar on a terminal; without one (a log, a pipe, CI) or with --json, lines with the ETA on stderr
+    if args.no_progress:
+        progress: bool | str = False
+    elif args.progress or (sys.stderr.isatty() and not args.json):
+        progress = "bar"
+    else:
+        progress = "log"
     if args.summarise_only:
         if not args.out:
             raise ConfigError("--summarise-only", True, "together with --out DIR holding runs.jsonl")
@@ -66,11 +75,12 @@ def run_noisy(args: argparse.Namespace) -> int:
                            range(args.seed_start, args.seed_start + args.seeds))
     else:
         res = run_benchmark(algs, budgets, args.seeds, problems=problems, slow_seeds=args.slow_seeds,
-                            workers=args.workers, progress=progress or args.progress, batch=args.batch,
+                            workers=args.workers, progress=progress, batch=args.batch,
                             seed_start=args.seed_start,
                             journal=os.path.join(args.out, "runs.jsonl") if args.out else None)
     rows = summarise(res, reference=args.reference)
     table = markdown_table(rows, reference=args.reference)
+    res["config"]["protocol"] = "full" if args.full else "quick"
     out: dict[str, Any] = {"config": res["config"], "true_minima": res["true_minima"],
                            "summary": rows}
     if args.out:
@@ -93,19 +103,52 @@ def run_noisy(args: argparse.Namespace) -> int:
     return 0
 
 
+def default_algorithms(full: bool = False) -> list[str]:
+    """The algorithms ``pamtune benchmark noisy`` runs without ``--algorithms``: every available
+    one with ``--full``; otherwise every one but the slow Bayesian-optimisation peers
+    (:data:`pamtune.optim.benchmark.SLOW_ALGORITHMS`)."""
+    from ..optim import available
+    from ..optim.benchmark import SLOW_ALGORITHMS
+    return [a for a in available() if (a not in ("optuna-gp", "botorch") or _has_torch())
+            and (full or a not in SLOW_ALGORITHMS)]
+
+
 def _has_torch() -> bool:
     import importlib.util
 
     return importlib.util.find_spec("torch") is not None
 
 
+#: Seeds of the default (quick) protocol and of ``--full`` (the thesis's 20 repetitions).
+QUICK_SEEDS, FULL_SEEDS = 10, 20
+
+_NOISY_EPILOG = """\
+protocols (durations measured on the 2-core development machine, AMD EPYC, AVX2, load 6-8):
+  default  every fast optimiser (no Bayesian optimisation), budgets 100 and 500, 10 seeds:
+           480 runs, about DEFAULT_MIN min; fast runs first, progress and ETA on stderr
+  --full   the thesis's Tables 4-5 protocol: every optimiser including the Bayesian peers
+           (skopt, optuna-gp, botorch; 3 seeds each), 20 seeds: about 900 runs, many hours
+           (one skopt run of 100 evaluations alone took 8 min); resumable with --out DIR
+
+examples:
+  pamtune benchmark noisy --out reports/noisy            # the quick protocol
+  pamtune benchmark noisy --full --workers 2 --out reports/noisy-full
+  pamtune benchmark noisy --algorithms swoa,random --budgets 100 --seeds 5
+"""
+
+
 def _register_noisy(sub: Any) -> None:
-    p = sub.add_parser("noisy", help="thesis Tables 4-5: J1/J2 with Gaussian noise, honest regret",
+    p = sub.add_parser("noisy", help="thesis Tables 4-5: J1/J2 with Gaussian noise, honest regret (minutes; "
+                       "--full: hours)",
                        description="Run the noisy J1/J2 benchmark (thesis eq. 7.8-7.9, box [-5, 5]) "
                        "and report the minimum observed noisy value (thesis metric) and the "
-                       "noise-free regret at each algorithm's recommended point (95 %% CI).")
+                       "noise-free regret at each algorithm's recommended point (95 % CI).",
+                       epilog=_NOISY_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--full", action="store_true",
+                   help="the thesis's full protocol: also the slow Bayesian-optimisation peers, "
+                   f"{FULL_SEEDS} seeds (hours); default: the quick protocol (minutes)")
     p.add_argument("--algorithms", default=None,
-                   help="comma-separated names (default: every available one)")
+                   help="comma-separated names (default: every fast one; with --full every available one)")
     p.add_argument("--suite", default="thesis", choices=["thesis", "bbob-noisy"],
                    help="thesis: J1/J2 (default); bbob-noisy: COCO f101-f130, regret at the "
                    "recommendation, bootstrap CIs, wins, ECDF (pamtune.optim.suites)")
@@ -114,21 +157,24 @@ def _register_noisy(sub: Any) -> None:
     p.add_argument("--dims", default="2", help="bbob-noisy: dimensions, e.g. 2,3,5")
     p.add_argument("--budgets", default=None, help="comma-separated evaluation budgets (default "
                    "100,500); with --suite bbob-noisy multiples of d (default 20,100)")
-    p.add_argument("--seeds", type=int, default=20, help="paired seeds per algorithm (default 20)")
+    p.add_argument("--seeds", type=int, default=None,
+                   help=f"paired seeds per algorithm (default {QUICK_SEEDS}; {FULL_SEEDS} with --full)")
     p.add_argument("--seed-start", type=int, default=0,
                    help="first seed (default 0); report on seeds not used for development")
     p.add_argument("--slow-seeds", type=int, default=3,
-                   help="seeds for the slow BO peers skopt and optuna-gp (default 3)")
+                   help="seeds for the slow Bayesian-optimisation peers (default 3)")
     p.add_argument("--problems", default="J1,J2", help="comma-separated: J1, J2")
     p.add_argument("--batch", type=int, default=1, help="points per ask (default 1)")
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     p.add_argument("--reference", default="swoa", help="algorithm for the paired Δ column")
-    p.add_argument("--out", default=None, help="directory for results.json, table.md, PNG plots")
+    p.add_argument("--out", default=None, help="directory for runs.jsonl (resumable journal), results.json, "
+                   "table.md, PNG plots")
     p.add_argument("--summarise-only", action="store_true",
                    help="run nothing: summarise the runs already in OUT/runs.jsonl (those matching "
                    "--algorithms/--budgets/--problems/--seed-start/--seeds)")
-    p.add_argument("--progress", action="store_true", help="force the progress bar")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--progress", action="store_true", help="force the progress bar (default: a bar on a "
+                   "terminal, lines with the time left on stderr otherwise)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar or progress lines")
     add_json_flag(p)
     p.set_defaults(func=run_noisy)
 

@@ -33,10 +33,18 @@ import numpy as np
 from ..errors import ConfigError
 
 __all__ = ["Problem", "PROBLEMS", "j1", "j2", "true_minimum", "run_one", "run_benchmark", "load_journal",
-           "summarise", "markdown_table", "plot_regret", "SLOW_ALGORITHMS", "checkpoints_for"]
+           "summarise", "markdown_table", "plot_regret", "SLOW_ALGORITHMS", "checkpoints_for", "RunClock", "plan_runs",
+           "format_duration"]
 
-#: Algorithms whose cost per evaluation is seconds (Bayesian optimisation): fewer seeds by default.
-SLOW_ALGORITHMS = ("skopt", "optuna-gp")
+#: Algorithms whose cost per evaluation is seconds (Bayesian optimisation): fewer seeds, run last,
+#: and left out of the default (quick) protocol of ``pamtune benchmark noisy``.
+SLOW_ALGORITHMS = ("skopt", "optuna-gp", "botorch")
+#: Prior run time per evaluation [s] for the ETA before an algorithm's first run finished (measured
+#: on the 2-core development machine at load ~6; the ETA then uses the observed times). Fast
+#: algorithms cost about linearly in the budget, Bayesian optimisation about quadratically.
+PRIOR_S_PER_EVAL = {"fast": 3e-3, "slow": 3.0}
+#: Budget at which the slow prior holds (its cost scales as (budget / this)^2 per evaluation).
+_SLOW_PRIOR_BUDGET = 100
 #: Thesis values of the true minima (checked against our dense optimisation in the tests).
 THESIS_MINIMA = {"J1": -10.3141, "J2": -20.6282}
 
@@ -197,14 +205,109 @@ def run_one(algorithm: str, problem: str, budget: int, seed: int, batch: int = 1
 
 
 def _run_task(task: tuple) -> dict[str, Any]:
-    return run_one(*task)
+    t0 = time.perf_counter()
+    r = run_one(*task)
+    r["wall_s"] = time.perf_counter() - t0
+    return r
+
+
+def format_duration(seconds: float) -> str:
+    """``75`` -> ``"1 min 15 s"``; ``5400`` -> ``"1 h 30 min"``; ``9`` -> ``"9 s"``."""
+    if not math.isfinite(seconds):
+        return "?"
+    s = int(round(max(0.0, seconds)))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s // 3600} h {(s % 3600) // 60:02d} min"
+
+
+class RunClock:
+    """Estimated time left of a list of benchmark runs, learning from the runs that finished.
+
+    A run's estimate is the mean observed time of the same (algorithm, budget); else of the same
+    algorithm at another budget, scaled by the budget ratio (squared for Bayesian optimisation);
+    else :data:`PRIOR_S_PER_EVAL` times the budget, corrected by how fast this machine ran the
+    runs seen so far compared with the priors.
+
+    Parameters
+    ----------
+    tasks : sequence of tuples
+        ``(algorithm, problem, budget, seed, ...)`` still to run.
+    workers : int
+        Processes running them (the time left is divided by it).
+    """
+
+    def __init__(self, tasks: Sequence[tuple], workers: int = 1) -> None:
+        self.left = {self._key(t): 0 for t in tasks}
+        for t in tasks:
+            self.left[self._key(t)] += 1
+        self.workers = max(1, int(workers))
+        self.seen: dict[tuple[str, int], list[float]] = {}
+        self.speed = 1.0          # observed / prior, over the runs seen so far
+
+    @staticmethod
+    def _key(t: Sequence[Any]) -> tuple[str, int]:
+        return (str(t[0]), int(t[2]))
+
+    @staticmethod
+    def prior(algorithm: str, budget: int) -> float:
+        """Prior seconds of one run."""
+        if algorithm in SLOW_ALGORITHMS:
+            return PRIOR_S_PER_EVAL["slow"] * budget * max(1.0, budget / _SLOW_PRIOR_BUDGET)
+        return PRIOR_S_PER_EVAL["fast"] * budget
+
+    def estimate(self, algorithm: str, budget: int) -> float:
+        """Estimated seconds of one run of ``algorithm`` at ``budget`` evaluations."""
+        obs = self.seen.get((algorithm, budget))
+        if obs:
+            return float(np.mean(obs))
+        other = [(b, float(np.mean(v))) for (a, b), v in self.seen.items() if a == algorithm and v]
+        if other:
+            b, v = min(other, key=lambda bv: abs(bv[0] - budget))
+            return v * (budget / b) ** (2 if algorithm in SLOW_ALGORITHMS else 1)
+        return self.prior(algorithm, budget) * self.speed
+
+    def done(self, algorithm: str, budget: int, seconds: float) -> None:
+        """Record a finished run."""
+        k = (algorithm, int(budget))
+        self.seen.setdefault(k, []).append(float(seconds))
+        if self.left.get(k, 0) > 0:
+            self.left[k] -= 1
+        ratios = [np.mean(v) / self.prior(a, b) for (a, b), v in self.seen.items()]
+        self.speed = float(np.exp(np.mean(np.log(np.maximum(ratios, 1e-9)))))
+
+    def seconds_left(self) -> float:
+        """Estimated wall seconds until every run is done."""
+        return sum(n * self.estimate(a, b) for (a, b), n in self.left.items()) / self.workers
+
+
+def plan_runs(algorithms: Sequence[str], budgets: Sequence[int], seeds: int,
+              problems: Sequence[str] = ("J1", "J2"), slow_seeds: int = 3, batch: int = 1,
+              options: dict[str, dict[str, Any]] | None = None, seed_start: int = 0) -> list[tuple]:
+    """The runs of a benchmark, ``(algorithm, problem, budget, seed, batch, options)``, in the
+    order :func:`run_benchmark` runs them: fast algorithms before :data:`SLOW_ALGORITHMS` (Bayesian
+    optimisation), small budgets before large ones, then seed by seed (a partial run holds every
+    algorithm on the same first seeds)."""
+    options = options or {}
+    tasks = []
+    for pr in problems:
+        for b in budgets:
+            for a in algorithms:
+                ns = min(seeds, slow_seeds) if a in SLOW_ALGORITHMS else seeds
+                for s in range(seed_start, seed_start + ns):
+                    tasks.append((a, pr, int(b), s, batch, options.get(a)))
+    tasks.sort(key=lambda t: (t[0] in SLOW_ALGORITHMS, t[2], t[3], t[1], t[0]))
+    return tasks
 
 
 def run_benchmark(algorithms: Sequence[str], budgets: Sequence[int], seeds: int,
                   problems: Sequence[str] = ("J1", "J2"), slow_seeds: int = 3,
-                  workers: int = 1, progress: bool = False, batch: int = 1,
+                  workers: int = 1, progress: bool | str = False, batch: int = 1,
                   options: dict[str, dict[str, Any]] | None = None,
-                  seed_start: int = 0, journal: str | None = None) -> dict[str, Any]:
+                  seed_start: int = 0, journal: str | None = None, log_every_s: float = 15.0,
+                  log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run every (problem, budget, algorithm, seed) combination.
 
     Parameters
@@ -217,8 +320,15 @@ def run_benchmark(algorithms: Sequence[str], budgets: Sequence[int], seeds: int,
         Seeds for :data:`SLOW_ALGORITHMS` (Bayesian optimisation costs seconds per step).
     workers : int
         Processes (1 = in this process).
-    progress : bool
-        Show a tqdm bar on stderr.
+    progress : bool or {"bar", "log"}
+        ``"bar"`` (or True): a tqdm bar on stderr with the estimated time left (:class:`RunClock`);
+        ``"log"``: a line on stderr at the start (runs, estimated duration), every
+        ``log_every_s`` seconds (runs done, elapsed, time left, what runs now) and at the end,
+        for logs and pipes without a TTY; False: nothing.
+    log_every_s : float
+        Interval of the ``"log"`` lines [s].
+    log : callable, optional
+        Where ``"log"`` lines go (default: stderr).
     batch : int
         Points per ask.
     options : dict, optional
@@ -250,20 +360,12 @@ def run_benchmark(algorithms: Sequence[str], budgets: Sequence[int], seeds: int,
         raise ConfigError("--seeds", seeds, "an integer >= 1")
     if isinstance(seed_start, bool) or not isinstance(seed_start, (int, np.integer)) or seed_start < 0:
         raise ConfigError("--seed-start", seed_start, "an integer >= 0")
-    options = options or {}
-    tasks = []
+    tasks = plan_runs(algorithms, budgets, seeds, problems, slow_seeds, batch, options, seed_start)
     for pr in problems:
         true_minimum(pr)
-        for b in budgets:
-            for a in algorithms:
-                ns = min(seeds, slow_seeds) if a in SLOW_ALGORITHMS else seeds
-                for s in range(seed_start, seed_start + ns):
-                    tasks.append((a, pr, int(b), s, batch, options.get(a)))
-    # slow ones first so the pool stays busy; then seed by seed, so that a partial run (see
-    # ``journal``) holds every algorithm on the same first seeds
-    tasks.sort(key=lambda t: (t[0] not in SLOW_ALGORITHMS, t[3], -t[2], t[1], t[0]))
     runs: list[dict[str, Any]] = []
     jf = None
+    n_have = 0
     if journal is not None:
         import json
         import os
@@ -282,20 +384,54 @@ def run_benchmark(algorithms: Sequence[str], budgets: Sequence[int], seeds: int,
                                     r.get("batch", 1)) in wanted]
         tasks = [t for t in tasks if key(t) not in have]
         jf = open(journal, "a")
+    n_have = len(runs)
+    import sys
+
     bar = None
-    if progress:
+    mode = "bar" if progress is True else (progress or None)
+    if mode not in (None, "bar", "log"):
+        raise ConfigError("progress", progress, "True/'bar', 'log' or False")
+    say = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    if tasks and workers <= 1:   # import every optimiser's library now, so that run times (and the ETA) are clean
+        from . import make
+        if mode == "log":
+            say(f"benchmark noisy: loading {len({t[0] for t in tasks})} optimisers")
+        for a in dict.fromkeys(t[0] for t in tasks):
+            make(a, bounds=PROBLEMS["J1"].bounds, seed=0, noisy=True, budget=10).ask(1)
+    clock = RunClock(tasks, workers)
+    t_start = time.perf_counter()
+    last_log = [t_start]
+    n_total = len(tasks)
+    if mode == "bar" and n_total:
         from tqdm import tqdm
-        bar = tqdm(total=len(tasks), desc="benchmark noisy", unit="run", file=__import__("sys").stderr)
+        bar = tqdm(total=n_total, desc="benchmark noisy", unit="run", file=sys.stderr,
+                   bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} runs [{elapsed}, {postfix}]")
+        bar.set_postfix_str(f"about {format_duration(clock.seconds_left())} left")
+    elif mode == "log":
+        slow = sum(t[0] in SLOW_ALGORITHMS for t in tasks)
+        say(f"benchmark noisy: {n_total} runs to do ({len(runs)} already in the journal), estimated "
+            f"{format_duration(clock.seconds_left())}; fast runs first" + (f", {slow} Bayesian-optimisation runs "
+                                                                        "last" if slow else ""))
 
     def _done(r: dict[str, Any]) -> None:
         runs.append(r)
+        clock.done(r["algorithm"], r["budget"], r.get("wall_s", 0.0))
         if jf is not None:
             import json
 
             jf.write(json.dumps(r, default=float) + "\n")
             jf.flush()
         if bar:
+            bar.set_postfix_str(f"about {format_duration(clock.seconds_left())} left", refresh=False)
             bar.update(1)
+        elif mode == "log":
+            now = time.perf_counter()
+            k = len(runs) - n_have
+            if now - last_log[0] >= log_every_s or k == n_total:
+                last_log[0] = now
+                say(f"benchmark noisy: {k}/{n_total} runs ({100 * k / max(n_total, 1):.0f} %), "
+                    f"{format_duration(now - t_start)} elapsed, about {format_duration(clock.seconds_left())} "
+                    f"left; last: {r['algorithm']} {r['problem']} budget {r['budget']} seed {r['seed']}")
 
     try:
         if workers <= 1:
