@@ -73,7 +73,7 @@ _FASTMATH = {"contract", "arcp", "nsz", "afn", "reassoc"}
 L1_BUDGET = 24 * 1024
 WIDTHS = (8, 16, 32, 64)
 _METRIC_ROWS = ["u", "integ", "dprev", "eprev", "yprev", "ymeas", "iae", "itae", "ise", "t98", "t10", "t90", "tlast",
-                "tset", "os", "peak", "tpeak", "pmax", "status", "active", "tend", "y0", "step", "dir", "dirstep"]
+                "tset", "os", "peak", "tpeak", "pmax", "status", "active", "tend", "y0", "step", "dir", "dirstep", "iquant"]
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -264,6 +264,7 @@ class _Gen:
         e(f"W[{R('s:dir')}, i] = 1.0 if W[{H['sp']}, i] >= y0 else -1.0", 3)
         e(f"W[{R('s:dirstep')}, i] = W[{R('s:dir')}, i] / W[{R('s:step')}, i]", 3)
         e(f"W[{R('s:active')}, i] = 1.0", 3)
+        e(f"W[{R('s:iquant')}, i] = 1.0 / W[{H['quant']}, i] if W[{H['quant']}, i] > 0.0 else 0.0", 3)
         for m in ("t98", "t10", "t90", "tlast"):
             e(f"W[{R('s:' + m)}, i] = -1.0", 3)
         e(f"W[{R('s:os')}, i] = -1e300", 3)
@@ -463,7 +464,7 @@ class _Gen:
             e(f"buf[pos, i] = measure({self.bind('measure', env)})", b + 5)
             e("y = buf[old, i] + noise[i]", b + 5)
         e(f"quant = W[{H['quant']}, i]", b + 5)
-        e("yq = quant * math.floor(y / quant + 0.5)", b + 5)
+        e(f"yq = quant * math.floor(y * W[{R('s:iquant')}, i] + 0.5)", b + 5)
         e("y = yq if quant > 0.0 else y", b + 5)
         e("e = sp - y", b + 5)
         if _PID_NEW:   # with set-point weighting and a derivative filter (issue 10)
