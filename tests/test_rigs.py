@@ -108,6 +108,12 @@ def test_duplicate_cycles_dropped_and_named(tmp_path):
     with pytest.raises(ConfigError, match="copy of cycle 2"):
         rec.select("cycle:3")
     assert rec.select("cycle:2").sum() == 3
+    # automatic split where the command is back at its minimum: cycles of any length
+    g = _write(tmp_path / "a.csv", "u,p\n" + "\n".join(["0,0", "1,1", "0.5,1", "0,0", "0.5,0.5", "1,1", "2,2", "1,1",
+                                                          "0,0", "1,1", "0.5,1"]) + "\n")
+    ra = read_recording(g, _spec({"command": "u", "pressure": {"column": "p", "unit": "bar"}}, sample_period_s=0.6,
+                                 cycles={"rows": "auto", "drop_duplicates": True}))
+    assert ra.dropped_cycles == {3: 1} and list(ra.cycle) == [1, 1, 1, 2, 2, 2, 2, 2]
     spec = _spec({"command": "u", "pressure": {"column": "p", "unit": "bar"}}, sample_period_s=0.6)
     np.testing.assert_allclose(read_recording(f, with_sample_period(spec, 1.5)).signals["time"][:3], [0, 1.5, 3.0])
     with pytest.raises(ConfigError, match="--sample-period"):

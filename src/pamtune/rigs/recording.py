@@ -23,8 +23,10 @@ a time column in milliseconds whatever its header says (``unit = "ms"``); an Ard
 0-255 as a duty (``scale = 0.00392156862745098`` or ``unit = "pwm255"``).
 
 Fields are split on ``separator`` (default ``,``) and stripped, so ``"1 ,  1 ,  6920"`` reads.
-A recording made of repeated cycles of ``cycles.rows`` rows can drop cycles that are exact
-row-for-row copies of an earlier one (``cycles.drop_duplicates = true``): they carry no new
+A recording made of repeated cycles (``cycles.rows`` rows each, or ``rows = "auto"``: a new cycle
+starts wherever the ``cycles.split_on`` signal, default the command, comes back to its minimum, so
+staircases of any step size split right) can drop cycles that are exact row-for-row copies of an
+earlier one (``cycles.drop_duplicates = true``): they carry no new
 information, and fitting on them would count the same measurement twice. What was dropped is said
 in :attr:`Recording.notes`.
 """
@@ -92,9 +94,10 @@ class RecordingSpec:
     header_rows: int = 1
     sample_period_s: float | None = None
     kind: str = "transient"
-    cycle_rows: int | None = None
+    cycle_rows: int | str | None = None
     drop_duplicates: bool = False
     source: str | None = None
+    cycle_split: str = "command"
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], source: str | None = None) -> "RecordingSpec":
@@ -158,12 +161,18 @@ class RecordingSpec:
         if not isinstance(cyc, Mapping):
             raise ConfigError("recording.cycles", cyc, "a table {rows = N, drop_duplicates = true}", source)
         rows = cyc.get("rows")
-        if rows is not None and (isinstance(rows, bool) or not isinstance(rows, int) or rows < 2):
-            raise ConfigError("recording.cycles.rows", rows, "an integer >= 2 (rows per cycle)", source)
+        if rows is not None and rows != "auto" and (isinstance(rows, bool) or not isinstance(rows, int) or rows < 2):
+            raise ConfigError("recording.cycles.rows", rows, "an integer >= 2 (rows per cycle) or 'auto'", source)
+        split = cyc.get("split_on", "command")
+        if rows == "auto" and split not in maps:
+            raise ConfigError("recording.cycles.split_on", split, f"a mapped signal ({', '.join(maps)})", source)
+        for k in cyc:
+            if k not in ("rows", "drop_duplicates", "split_on"):
+                raise ConfigError(f"recording.cycles.{k}", cyc[k], "rows, drop_duplicates, split_on", source)
         dd = cyc.get("drop_duplicates", False)
         if not isinstance(dd, bool):
             raise ConfigError("recording.cycles.drop_duplicates", dd, "true or false", source)
-        return cls(maps, sep, hr, None if sp is None else float(sp), kind, rows, dd, source)
+        return cls(maps, sep, hr, None if sp is None else float(sp), kind, rows, dd, source, split)
 
     def to_dict(self) -> dict[str, Any]:
         """The table back (for a fitted rig file)."""
@@ -184,7 +193,8 @@ class RecordingSpec:
         if self.sample_period_s is not None:
             out["sample_period_s"] = self.sample_period_s
         if self.cycle_rows:
-            out["cycles"] = {"rows": self.cycle_rows, "drop_duplicates": self.drop_duplicates}
+            out["cycles"] = {"rows": self.cycle_rows, "drop_duplicates": self.drop_duplicates,
+                             "split_on": self.cycle_split}
         out["columns"] = cols
         return out
 
@@ -368,22 +378,29 @@ def read_recording(path: str | Path, spec: RecordingSpec) -> Recording:
     keep = np.ones(n, bool)
     dropped: dict[int, int] = {}
     if spec.cycle_rows:
-        if n % spec.cycle_rows:
-            raise DataError(f"{p}: {n} data rows is not a whole number of cycles of {spec.cycle_rows} rows "
-                            f"(recording.cycles.rows)")
-        nc = n // spec.cycle_rows
-        cycle = np.repeat(np.arange(1, nc + 1), spec.cycle_rows)
+        if spec.cycle_rows == "auto":
+            x = sig[spec.cycle_split]
+            lo = float(np.min(x))
+            tol = 1e-9 * max(float(np.ptp(x)), 1.0)
+            at_min = x <= lo + tol
+            starts = [0] + [k for k in range(1, n) if at_min[k] and not at_min[k - 1]]
+        else:
+            if n % spec.cycle_rows:
+                raise DataError(f"{p}: {n} data rows is not a whole number of cycles of {spec.cycle_rows} rows "
+                                f"(recording.cycles.rows)")
+            starts = list(range(0, n, spec.cycle_rows))
+        bounds = list(zip(starts, starts[1:] + [n]))
+        for c, (a, b) in enumerate(bounds):
+            cycle[a:b] = c + 1
         if spec.drop_duplicates:
-            for c in range(nc):
-                block = texts[c * spec.cycle_rows:(c + 1) * spec.cycle_rows]
-                for e in range(c):
-                    if e + 1 in dropped:
+            for c, (a, b) in enumerate(bounds):
+                for e, (ea, eb) in enumerate(bounds[:c]):
+                    if e + 1 in dropped or eb - ea != b - a:
                         continue
-                    if block == texts[e * spec.cycle_rows:(e + 1) * spec.cycle_rows]:
+                    if texts[a:b] == texts[ea:eb]:
                         dropped[c + 1] = e + 1
-                        keep[cycle == c + 1] = False
-                        notes.append(f"cycle {c + 1} (lines {rows[c * spec.cycle_rows]}-"
-                                     f"{rows[(c + 1) * spec.cycle_rows - 1]}) is a row-for-row copy of cycle "
+                        keep[a:b] = False
+                        notes.append(f"cycle {c + 1} (lines {rows[a]}-{rows[b - 1]}) is a row-for-row copy of cycle "
                                      f"{e + 1}: dropped")
                         break
     if "time" in sig:
