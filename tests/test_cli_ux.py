@@ -96,7 +96,8 @@ def test_every_output_path_is_checked_before_work(path, opt, dest, kind, tmp_pat
         err = capsys.readouterr().err
         assert rc == 2, (path, opt, target, err)
         lines = err.strip().splitlines()
-        assert len(lines) == 1 and (opt or dest.upper()) in lines[0] and "Traceback" not in err, err
+        assert len(lines) == 1 and (opt or dest.upper()) in lines[0] and target in lines[0], err
+        assert "Traceback" not in err
     assert not (tmp_path / "missing").exists()
 
 
