@@ -37,9 +37,14 @@ def test_table1_on_the_harness_equals_the_classic_reference_backend():
         b = pamtune.simulate_batch(p, duration_s=0.12, record=25, backend="reference", **gains, **kw)
         assert np.max(_rel(a.data, b.data)) < 1e-9, name
         assert np.array_equal(a.status, b.status)
-        # the recorded output and the controller output match the classic trajectories
-        for sig in ("y", "u", "y_measured"):
-            np.testing.assert_allclose(a.signal(sig), b.signal(sig), rtol=1e-9, atol=1e-12)
+        # every recorded signal matches the classic trajectories (end-of-step values)
+        scale = 1.0 if name == "thesis-table1" else 180.0 / math.pi
+        pairs = {"t": "t", "setpoint": "setpoint", "y_measured": "y_measured", "y": "y", "u": "u",
+                 "a_fill": "fill_valve", "a_exh": "exhaust_valve", "pressure_gauge_pa": "pressure_gauge_pa",
+                 "tension_n": "tension_n"}
+        for mine, classic in pairs.items():
+            np.testing.assert_allclose(a.signal(mine), b.signal(classic), rtol=1e-9, atol=1e-9, err_msg=mine)
+        np.testing.assert_allclose(a.signal("qd") * scale, b.signal("y_dot"), rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize("plant_name", ["pam-valves", "regulator-muscle", "hysteretic-muscle", "antagonistic-pair"])

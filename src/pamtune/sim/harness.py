@@ -185,9 +185,10 @@ class _Gen:
             rows["x:" + s] = len(rows)
         for s in plant.memory:
             rows["m:" + s] = len(rows)
-        for s in plant.outputs:
-            rows["o:" + s] = len(rows)   # this step's value (from the start of the step)
-            rows["h:" + s] = len(rows)   # the value kept for recording (frozen when stopped)
+        for s in plant.inputs:
+            rows["i:" + s] = len(rows)   # the actuation's inputs of the last step (for recording)
+        if plant.peak is not None:
+            rows["o:" + plant.peak[0]] = len(rows)   # the peak output at the start of this step
         for s in _METRIC_ROWS:
             rows["s:" + s] = len(rows)
         for j in range(len(plant.command_delays)):
@@ -224,7 +225,7 @@ class _Gen:
     def state_env(self) -> dict[str, str]:
         env = {s: f"W[{self.r('x:' + s)}, i]" for s in self.plant.states}
         env.update({s: f"W[{self.r('m:' + s)}, i]" for s in self.plant.memory})
-        env.update({s: f"W[{self.r('h:' + s)}, i]" for s in self.plant.outputs})
+        env.update({s: f"W[{self.r('i:' + s)}, i]" for s in self.plant.inputs})
         env["u"] = f"W[{self.r('s:u')}, i]"
         return env
 
@@ -343,8 +344,10 @@ class _Gen:
             del vel
         for s in p.states:
             e(f"W[{R('x:' + s)}, i] = x_{s}", 4)
-        for o in p.outputs:
-            e(f"W[{R('o:' + o)}, i] = o_{o}", 4)
+        for s in p.inputs:
+            e(f"W[{R('i:' + s)}, i] = in_{s}", 4)
+        if p.peak is not None:
+            e(f"W[{R('o:' + p.peak[0])}, i] = o_{p.peak[0]}", 4)
         # ---- health + metrics
         e("t_new = t + dt", 3)
         e("for i in range(WIDTH):", 3)
@@ -359,9 +362,6 @@ class _Gen:
         e(f"status = W[{R('s:status')}, i]", 4)
         e("status = 3.0 if (active & (not finite)) else status", 4)
         e("status = 4.0 if (active & finite & (not inside)) else status", 4)
-        for o in p.outputs:
-            e(f"ov = W[{R('o:' + o)}, i]; oh = W[{R('h:' + o)}, i]", 4)
-            e(f"W[{R('h:' + o)}, i] = ov if ok else oh", 4)
         e(f"tend = W[{R('s:tend')}, i]", 4)
         e(f"W[{R('s:tend')}, i] = t_new if ok else tend", 4)
         e(f"y0 = W[{R('s:y0')}, i]; spf = W[{H['sp']}, i]; tst = W[{H['tstep']}, i]", 4)
@@ -414,6 +414,11 @@ class _Gen:
         e(f"rec[s0 + i, k_rec, 4] = W[{R('s:u')}, i]", 5)
         for j, key in enumerate(self.signal_rows):
             e(f"rec[s0 + i, k_rec, {5 + j}] = W[{R(key)}, i]", 5)
+        if p.outputs:   # the outputs of the recorded (end-of-step) state, with the step's inputs
+            outs = [f"_d{k}" for k in range(len(p.states))] + [f"ro_{o}" for o in p.outputs]
+            e(f"{', '.join(outs)}{',' if len(outs) == 1 else ''} = rhs({self.bind('rhs', env)})", 5)
+            for j, o in enumerate(p.outputs):
+                e(f"rec[s0 + i, k_rec, {5 + len(self.signal_rows) + j}] = ro_{o}", 5)
         e("k_rec += 1", 4)
         e("if step % 256 == 255:", 3)
         e("alive = 0.0", 4)
@@ -489,7 +494,7 @@ class _Gen:
     @property
     def signal_rows(self) -> list[str]:
         p = self.plant
-        return [f"x:{s}" for s in p.states] + [f"m:{s}" for s in p.memory] + [f"h:{o}" for o in p.outputs]
+        return [f"x:{s}" for s in p.states] + [f"m:{s}" for s in p.memory]
 
 
 def touched_rows(plant) -> int:
