@@ -118,6 +118,14 @@ def test_duplicate_cycles_dropped_and_named(tmp_path):
     np.testing.assert_allclose(read_recording(f, with_sample_period(spec, 1.5)).signals["time"][:3], [0, 1.5, 3.0])
     with pytest.raises(ConfigError, match="--sample-period"):
         with_sample_period(spec, 0.0)
+    # the settle time written in the file name, as rig A's files do; the command line wins over it
+    named = _write(tmp_path / "stairs_settle_time_1000ms_x.csv", "u,p\n0,0\n1,1\n")
+    spec_n = _spec({"command": "u", "pressure": {"column": "p", "unit": "bar"}}, sample_period_s=0.6,
+                   sample_period_from_name={"pattern": "settle_time_([0-9.]+)ms", "unit": "ms"})
+    rn = read_recording(named, spec_n)
+    assert rn.sample_period_s == 1.0 and rn.signals["time"][1] == 1.0 and "file name" in rn.notes[-1]
+    assert read_recording(named, with_sample_period(spec_n, 0.25)).signals["time"][1] == 0.25
+    assert read_recording(f, spec_n).sample_period_s == 0.6        # no match: the rig file's value
 
 
 @need_real

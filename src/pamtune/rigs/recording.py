@@ -98,11 +98,13 @@ class RecordingSpec:
     drop_duplicates: bool = False
     source: str | None = None
     cycle_split: str = "command"
+    sample_period_from_name: dict[str, str] | None = None
+    period_given: bool = False
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], source: str | None = None) -> "RecordingSpec":
         """Validate a ``[recording]`` table; raise ConfigError naming the field."""
-        known = {"separator", "header_rows", "sample_period_s", "kind", "columns", "cycles"}
+        known = {"separator", "header_rows", "sample_period_s", "kind", "columns", "cycles", "sample_period_from_name"}
         for k in d:
             if k not in known:
                 raise ConfigError(f"recording.{k}", d[k], f"one of {', '.join(sorted(known))}", source)
@@ -151,9 +153,25 @@ class RecordingSpec:
         sp = d.get("sample_period_s")
         if sp is not None and (isinstance(sp, bool) or not isinstance(sp, (int, float)) or not sp > 0):
             raise ConfigError("recording.sample_period_s", sp, "a number > 0 [s]", source)
-        if "time" not in maps and sp is None:
+
+        pfn = d.get("sample_period_from_name")
+        if pfn is not None:
+            import re
+
+            if (not isinstance(pfn, Mapping) or not isinstance(pfn.get("pattern"), str)
+                    or pfn.get("unit", "s") not in UNITS["time"]):
+                raise ConfigError("recording.sample_period_from_name", pfn,
+                                  "{pattern = 'REGEX with one group', unit = 's' | 'ms' | ...}", source)
+            try:
+                if re.compile(pfn["pattern"]).groups != 1:
+                    raise re.error("needs exactly one group")
+            except re.error as exc:
+                raise ConfigError("recording.sample_period_from_name.pattern", pfn["pattern"],
+                                  f"a regular expression with one group ({exc})", source) from None
+            pfn = {"pattern": pfn["pattern"], "unit": pfn.get("unit", "s")}
+        if "time" not in maps and sp is None and pfn is None:
             raise ConfigError("recording.sample_period_s", None,
-                              "a sample period [s] when no column is mapped to 'time'", source)
+                              "a sample period [s] (or sample_period_from_name) when no column is mapped to 'time'", source)
         kind = d.get("kind", "transient" if "time" in maps else "staircase")
         if kind not in ("transient", "staircase"):
             raise ConfigError("recording.kind", kind, "'transient' or 'staircase'", source)
@@ -172,7 +190,7 @@ class RecordingSpec:
         dd = cyc.get("drop_duplicates", False)
         if not isinstance(dd, bool):
             raise ConfigError("recording.cycles.drop_duplicates", dd, "true or false", source)
-        return cls(maps, sep, hr, None if sp is None else float(sp), kind, rows, dd, source, split)
+        return cls(maps, sep, hr, None if sp is None else float(sp), kind, rows, dd, source, split, pfn)
 
     def to_dict(self) -> dict[str, Any]:
         """The table back (for a fitted rig file)."""
@@ -192,6 +210,8 @@ class RecordingSpec:
         out: dict[str, Any] = {"separator": self.separator, "header_rows": self.header_rows, "kind": self.kind}
         if self.sample_period_s is not None:
             out["sample_period_s"] = self.sample_period_s
+        if self.sample_period_from_name:
+            out["sample_period_from_name"] = dict(self.sample_period_from_name)
         if self.cycle_rows:
             out["cycles"] = {"rows": self.cycle_rows, "drop_duplicates": self.drop_duplicates,
                              "split_on": self.cycle_split}
@@ -315,7 +335,7 @@ def with_sample_period(spec: RecordingSpec, period: float | None) -> RecordingSp
         raise ConfigError("--sample-period", period, "only for recordings without a time column (this rig maps one)")
     import dataclasses
 
-    return dataclasses.replace(spec, sample_period_s=float(period))
+    return dataclasses.replace(spec, sample_period_s=float(period), period_given=True)  # wins over the file name
 
 
 def _split(line: str, sep: str) -> list[str]:
@@ -412,8 +432,24 @@ def read_recording(path: str | Path, spec: RecordingSpec) -> Recording:
                             f"{float(raw['time'][k])!r} does not increase (previous {float(raw['time'][k - 1])!r})")
         sig["time"] = t - t[0]
     else:
-        sig["time"] = np.arange(n, dtype=float) * float(spec.sample_period_s)
-        notes.append(f"no time column: one quasi-static sample every {spec.sample_period_s:g} s")
+        period, how = spec.sample_period_s, "recording.sample_period_s"
+        if spec.sample_period_from_name and not spec.period_given:
+            import re
+
+            m = re.search(spec.sample_period_from_name["pattern"], p.name)
+            if m:
+                try:
+                    period = float(m.group(1)) * UNITS["time"][spec.sample_period_from_name["unit"]]
+                    how = "the file name"
+                except ValueError:
+                    pass
+        if not period or not period > 0:
+            raise DataError(f"{p}: no sample period: the file name does not match "
+                            f"recording.sample_period_from_name and recording.sample_period_s is not set")
+        sig["time"] = np.arange(n, dtype=float) * float(period)
+        spec_period = float(period)
+        notes.append(f"no time column: one quasi-static sample every {period:g} s (from {how})")
     for s in list(sig):
         sig[s] = sig[s][keep]
-    return Recording(str(p), sig, rows[keep], cycle[keep], spec.kind, spec.sample_period_s, notes, dropped)
+    period_out = spec_period if "time" not in spec.columns else spec.sample_period_s
+    return Recording(str(p), sig, rows[keep], cycle[keep], spec.kind, period_out, notes, dropped)
