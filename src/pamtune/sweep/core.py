@@ -172,14 +172,36 @@ def evaluate_chunk_timed(config: Mapping[str, Any], chunk_spec: Mapping[str, Any
                  "finished": time.time()}
 
 
-def default_chunk(params: ParameterSet, grid: Grid, workers: int = 1) -> int:
-    """Grid points per chunk: about :data:`TARGET_CHUNK_WORK` instance-steps, a multiple of the
-    kernel's 64-lane block, and at least ``4 * workers`` chunks when the grid allows."""
+#: Chunks per slot (core in-process, worker process on Dask) the default chunking aims for at least:
+#: chunks are handed out as slots free up, so a slot that drew cheap chunks (early-stopped,
+#: diverged instances) takes more, and the last chunks leave little idle time at the end.
+CHUNKS_PER_SLOT = 8
+
+
+def default_chunk(params: ParameterSet, grid: Grid, workers: int | None = None) -> int:
+    """Grid points per chunk, from the grid size and the number of slots that compute chunks.
+
+    At most about :data:`TARGET_CHUNK_WORK` instance-steps (what one would mind losing to a
+    kill), at least :data:`CHUNKS_PER_SLOT` chunks per slot when the grid allows, a multiple of the
+    kernel's 64-lane block, never below one block.
+
+    Parameters
+    ----------
+    params : ParameterSet
+        The system (its duration and step give the steps per simulation).
+    grid : Grid
+        The sweep grid.
+    workers : int, optional
+        Slots computing chunks at the same time: Dask worker processes, or in-process the cores
+        (default: :func:`pamtune.sim.backends.default_threads`).
+    """
+    if workers is None:
+        from ..sim.backends import default_threads
+        workers = default_threads()
     n_steps = max(1, int(round(params["scenario.duration_s"] / params["simulation.dt_s"])))
     c = max(64, int(TARGET_CHUNK_WORK // n_steps) // 64 * 64)
-    per_worker = grid.size // max(1, 4 * workers)
-    if per_worker >= 64:
-        c = min(c, per_worker // 64 * 64)
+    per_slot = grid.size // max(1, CHUNKS_PER_SLOT * int(workers))
+    c = min(c, max(64, per_slot // 64 * 64))
     return max(1, min(c, grid.size))
 
 
@@ -402,7 +424,9 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
     if settings.chunk is None and existing is not None and not overwrite and len(existing) == len(grid.shape):
         chunk_shape = existing
     else:
-        chunk = settings.chunk or default_chunk(params, grid, settings.workers or 1)
+        on_dask = bool(settings.scheduler or settings.cluster)
+        slots = settings.workers if on_dask else settings.threads
+        chunk = settings.chunk or default_chunk(params, grid, slots or (1 if on_dask else None))
         chunk_shape = grid.chunk_shape(int(chunk))
     st = S.SweepStore.open_or_create(out, params, config, grid, chunk_shape, overwrite=overwrite)
     done = st.done()
@@ -446,9 +470,7 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
             mode = "dask"
             workers = _run_dask(config, grid, todo, settings, commit, say)
         else:
-            for idx, sl in todo:
-                data, info = evaluate_chunk_timed(config, grid.chunk_spec(idx, sl))
-                commit(idx, sl, data, info)
+            workers = _run_local(config, grid, todo, settings.threads, commit)
     finally:
         bar.close()
         wall = time.perf_counter() - t0
@@ -458,6 +480,49 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
                         chunks_before=before, chunks_computed=finished - before, simulations=n_sims, wall_s=wall,
                         compute_s=compute_s, mode=mode, workers=workers, optimum=opt, resumed=before > 0,
                         repaired=[list(k) for k in repaired])
+
+
+def _run_local(config, grid: Grid, todo, threads: int | None, commit) -> int:
+    """Compute chunks in this process on ``threads`` slots (default: every core).
+
+    Each slot runs one chunk at a time as a single-threaded batch (the kernel releases the GIL),
+    and takes the next chunk as soon as it is free: cores stay busy however uneven the chunks' costs
+    are, and a chunk's Python work (packing, objective, the store write in the main thread)
+    overlaps the others' simulation. One slot: chunks in order, each batch on one thread.
+    Returns the number of slots.
+    """
+    from ..sim.backends import default_threads
+    slots = max(1, int(threads or default_threads()))
+    if slots == 1 or len(todo) <= 1:
+        for idx, sl in todo:
+            data, info = evaluate_chunk_timed(config, grid.chunk_spec(idx, sl))
+            commit(idx, sl, data, info)
+        return slots
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+    one = dict(config, threads=1)
+    if config.get("backend") in (None, "numba"):   # load (or compile) the kernel once, not in every slot at once
+        try:
+            from ..sim import simulate_batch
+            p = params_from_config(config)
+            simulate_batch(p.replace({"scenario.duration_s": 50 * float(p["simulation.dt_s"])}), n=64, threads=1)
+        except Exception:   # the chunks themselves report whatever is wrong
+            pass
+    pending = list(todo)[::-1]
+    ex = ThreadPoolExecutor(max_workers=slots, thread_name_prefix="pamtune-sweep")
+    running: dict[Any, tuple] = {}
+    try:
+        while pending or running:
+            while pending and len(running) < slots + 1:    # one spare: no slot waits for a write
+                idx, sl = pending.pop()
+                running[ex.submit(evaluate_chunk_timed, one, grid.chunk_spec(idx, sl))] = (idx, sl)
+            finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+            for f in finished:
+                idx, sl = running.pop(f)
+                data, info = f.result()
+                commit(idx, sl, data, info)
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
+    return slots
 
 
 #: How long to wait for a TCP connection to a scheduler before saying it does not answer [s].

@@ -1,0 +1,40 @@
+"""Sweeps use every core (issue 12 item 3): chunk sizes from the grid and the slots, chunks handed
+to the cores as they free up, the same array as one chunk at a time."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pamtune
+from pamtune.sweep import SweepSettings, default_chunk, open_map, parse_grid, run_sweep
+from pamtune.sweep.core import CHUNKS_PER_SLOT, TARGET_CHUNK_WORK
+
+
+@pytest.fixture(scope="module")
+def p():
+    return pamtune.load_params("thesis-table1").replace({"scenario.duration_s": 0.3})
+
+
+def test_default_chunk_follows_cores_and_grid():
+    p5 = pamtune.load_params("thesis-table1")                      # 5 s at 1e-4 s: 50 000 steps
+    g4 = parse_grid("kp=0:990:10,ki=0:990:10,kd=1")                # 10^4 points
+    for slots in (1, 2, 4, 16):
+        c = default_chunk(p5, g4, slots)
+        assert c % 64 == 0 and g4.size // c >= CHUNKS_PER_SLOT * slots or c == 64
+    assert default_chunk(p5, g4, 2) == 576                          # before: 2496 (4 chunks for 2 cores)
+    g6 = parse_grid("kp=0:1000:1,ki=0:1000:1,kd=1")                 # 10^6: bounded by the work per chunk
+    assert default_chunk(p5, g6, 2) == int(TARGET_CHUNK_WORK // 50_000) // 64 * 64
+    assert default_chunk(p5, parse_grid("kp=0:100:10,kd=1"), 2) == 11  # tiny grid: one chunk
+
+
+def test_parallel_chunks_give_the_serial_array(p, tmp_path):
+    g = parse_grid("kp=0:1000:100,ki=0:900:150,kd=1;5")             # 11 x 7 x 2, chunks of 7 x 2 -> 11 chunks
+    a = run_sweep(p, SweepSettings(g, metrics=["t98"], chunk=14, threads=1), str(tmp_path / "one.zarr"),
+                  progress=False)
+    b = run_sweep(p, SweepSettings(g, metrics=["t98"], chunk=14, threads=2), str(tmp_path / "two.zarr"),
+                  progress=False)
+    assert a.workers == 1 and b.workers == 2 and b.chunks_computed == b.n_chunks == 11
+    ma, mb = open_map(tmp_path / "one.zarr"), open_map(tmp_path / "two.zarr")
+    np.testing.assert_array_equal(ma.values, mb.values)
+    np.testing.assert_array_equal(ma.status, mb.status)
+    np.testing.assert_array_equal(ma.metrics["t98"], mb.metrics["t98"])
