@@ -27,7 +27,7 @@ def cylinder():
 def test_custom_plant_closed_loop_matches_lsoda(cylinder):
     plant, p = cylinder
     kp, ki, T = 8.0, 40.0, 0.6
-    r = pl.simulate(p, kp=kp, ki=ki, kd=0.0, duration_s=T, dt_s=2e-5, method="rk4", record=50)
+    r = pl.simulate(p, kp=kp, ki=ki, kd=0.0, duration_s=T, dt_s=1e-5, method="euler", record=100)
     assert r.status == "ok" and np.max(np.abs(r.signals["u"])) < 1.0   # the PID never saturates
     A = np.pi * p["cylinder.bore_m"] ** 2 / 4
     sp = p["scenario.setpoint"]

@@ -29,10 +29,15 @@ def _rel(a, b):
 
 def test_table1_on_the_harness_equals_the_classic_reference_backend():
     # noise, quantisation and the PID every step; the thesis's arm (degrees, 30 Hz camera, delay)
-    cases = [("thesis-table1", GAINS, dict(inputs={"sensor.noise_std": 2e-4, "sensor.quantisation": 1e-5})),
-             ("thesis-arm", {k: v * 3e-6 for k, v in GAINS.items()}, {})]
-    for name, gains, kw in cases:
-        p = pamtune.load_params(name)
+    # and RK4 with every other switch (empirical valve law, exp correction, 1 kHz controller with a
+    # dead time, derivative on the measurement, no anti-windup)
+    switches = {"valve.law": "empirical", "controller.correction": "exp", "controller.rate_hz": 1000.0,
+                "sensor.delay_s": 0.003, "controller.derivative": "measurement", "controller.anti_windup": "none"}
+    cases = [("thesis-table1", GAINS, dict(inputs={"sensor.noise_std": 2e-4, "sensor.quantisation": 1e-5}), None),
+             ("thesis-arm", {k: v * 3e-6 for k, v in GAINS.items()}, {}, None),
+             ("thesis-table1", GAINS, dict(method="rk4"), switches)]
+    for name, gains, kw, over in cases:
+        p = pamtune.load_params(name, over)
         a = pl.simulate_batch(p, duration_s=0.12, record=25, **gains, **kw)
         b = pamtune.simulate_batch(p, duration_s=0.12, record=25, backend="reference", **gains, **kw)
         assert np.max(_rel(a.data, b.data)) < 1e-9, name
@@ -114,7 +119,7 @@ def test_regulator_plant_matches_an_independent_ode_solution():
                                      "regulator.up_weight_fast": 1.0, "regulator.down_weight_fast": 1.0,
                                      "controller.rate_hz": 0.0, "controller.kd": 0.0})
     kp, ki, T_end = 3.0, 40.0, 1.5
-    r = pl.simulate(p, kp=kp, ki=ki, kd=0.0, duration_s=T_end, dt_s=2e-5, method="rk4", record=50)
+    r = pl.simulate(p, kp=kp, ki=ki, kd=0.0, duration_s=T_end, dt_s=1e-5, method="euler", record=100)
     assert r.status == "ok" and np.max(np.abs(r.signals["u"])) < 1.0   # never saturated: no anti-windup
     g = {k.replace(".", "_"): p[k] for k in p}
     W = g["load_mass_kg"] * g["load_gravity_m_per_s2"]

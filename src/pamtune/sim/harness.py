@@ -735,7 +735,8 @@ def compiled_asm(c: Compiled) -> str:
     import numba
 
     fn = c.fn
-    if getattr(fn, "_cache", None) is not None and type(fn._cache).__name__ != "NullCache":
+    loaded = any(fn.stats.cache_hits.values()) if hasattr(fn, "stats") else True
+    if loaded:   # machine code loaded from the cache cannot be inspected: compile it again
         fn = numba.njit(nogil=True, cache=False, fastmath=_FASTMATH, error_model="numpy")(c.fn.py_func)
         for sig in c.fn.signatures:
             fn.compile(sig)
