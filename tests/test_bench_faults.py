@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from pamtune.bench import protocol as pr
-from pamtune.bench.client import BenchClient, BenchUnavailable
+from pamtune.bench.client import BenchClient, BenchRefused, BenchUnavailable
 from pamtune.bench.server import Journal
 
 from test_bench_loopback import (GAINS, PAMTUNE, PROFILE, SECRET, cleanup, free_port,  # noqa: F401
@@ -54,19 +54,32 @@ def _no_traceback(text: str) -> bool:
 
 # ---- item 6: idle / trickling connections never lock clients out --------------------------------
 
-def test_idle_and_trickling_connections_do_not_lock_clients_out(tmp_path, cleanup):
-    cfg = _cfg(tmp_path, "frame_timeout_s = 3.0")
+def test_idle_connections_do_not_lock_clients_out(tmp_path, cleanup):
+    cfg = _cfg(tmp_path)  # the default connection cap (16) and timeouts
     sf = _secret(tmp_path)
     srv = start(cleanup, cfg, tmp_path / "state", 0, secret=sf)
     host, port = pr.parse_url(srv.url)
     idle = [socket.create_connection((host, port), timeout=5) for _ in range(16)]
+    try:
+        c = BenchClient(srv.url, secret=SECRET, retries=3)
+        st = c.status()  # gets through: the idlest unauthenticated connection gives way
+        assert st["counters"]["evicted"] >= 1
+        out = subprocess.run(PAMTUNE + ["bench", "status", srv.url, "--secret-file", str(sf), "--json"],
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+    finally:
+        for s in idle:
+            s.close()
+    srv.stop()
+
+
+def test_trickling_sender_cannot_hold_a_connection(tmp_path, cleanup):
+    cfg = _cfg(tmp_path, "frame_timeout_s = 2.0")
+    sf = _secret(tmp_path)
+    srv = start(cleanup, cfg, tmp_path / "state", 0, secret=sf)
+    host, port = pr.parse_url(srv.url)
     c = BenchClient(srv.url, secret=SECRET)
-    st = c.status()  # gets through: the idlest unauthenticated connection gives way
-    assert st["counters"]["evicted"] >= 1
-    # a new user's status command too (by then the idle ones may also have timed out)
-    out = subprocess.run(PAMTUNE + ["bench", "status", srv.url, "--secret-file", str(sf), "--json"],
-                         capture_output=True, text=True, timeout=120)
-    assert out.returncode == 0, out.stderr
+    idle: list = []
     # a sender trickling one byte per 0.2 s cannot hold a connection past frame_timeout_s
     stop = threading.Event()
     trick = [socket.create_connection((host, port), timeout=5) for _ in range(4)]
@@ -84,7 +97,7 @@ def test_idle_and_trickling_connections_do_not_lock_clients_out(tmp_path, cleanu
         t.start()
     try:
         wait_for(lambda: not any(t.is_alive() for t in ths), 60, 0.2)
-        assert c.status()["counters"]["frame_timeouts"] >= 1
+        assert c.status()["counters"]["frame_timeouts"] >= 4
         assert c.run_trial("lock:ok", GAINS, PROFILE, 1.0)["status"] == "ok"
     finally:
         stop.set()
@@ -245,16 +258,16 @@ def test_journal_write_failure_file_size_limit(tmp_path, cleanup):
     cleanup.append(proc)
     info = json.loads(proc.stdout.readline())
 
-    class S:
-        url = info["listening"]
-
-        @staticmethod
-        def stderr() -> str:
-            return (tmp_path / "srv.err").read_text()
-    _check_disk_fault(S, cfg, tmp_path, "File too large")
+    c = BenchClient(info["listening"], poll_s=0.02)
+    with pytest.raises(BenchRefused) as e:  # trials until the journal cannot grow: then a clear refusal
+        for i in range(40):
+            assert c.run_trial(f"fs:{i}", GAINS, PROFILE, 1.0)["status"] == "ok"
+    assert e.value.code == "fault" and "journal" in str(e.value) and "File too large" in str(e.value)
+    st = c.status()
+    assert st["state"] == "fault" and "File too large" in st["fault"]
     assert (state / "journal.jsonl").stat().st_size <= limit
-    Journal.load(state / "journal.jsonl")  # no torn line was left behind
-    assert "unreadable" not in S.stderr()
+    recs = Journal.load(state / "journal.jsonl")  # no torn line was left behind
+    assert recs and "unreadable" not in (tmp_path / "srv.err").read_text()
 
 
 # ---- item 10: hostile frames ----------------------------------------------------------------------
