@@ -382,3 +382,5 @@ def test_cli_bad_rig_mapping_is_one_line(tmp_path):
     r = _pamtune("fit", "dynamic", rec, "--config", rig, cwd=tmp_path)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "column 'P'" in r.stderr and "['t', 'p']" in r.stderr
+    r = _pamtune("fit", "dynamic", rec, "--config", rig, "--window", "0.1", cwd=tmp_path)   # a flag of the other path
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "--window" in r.stderr

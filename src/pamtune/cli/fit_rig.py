@@ -32,6 +32,14 @@ def run_rig(args: argparse.Namespace, default_fit: str) -> int:
     from ..rigs.rig import load_rig
     from ..rigs.simulate import replay
 
+    unused = {"--law": args.law, "--gains": args.gains, "--bound": args.bound or None, "--window": args.window,
+              "--noise": args.noise, "--pressure-noise": args.pressure_noise, "--global": args.n_global,
+              "--threads": args.threads, "--loop-noise-samples": args.loop_noise_samples or None,
+              "--no-pressure": args.no_pressure or None}
+    for flag, val in unused.items():
+        if val is not None:
+            raise ConfigError(flag, val, "not used with a rig description (--config RIG.toml): set bounds in its "
+                              "[unknowns], the valve law in [valves], outputs in [plant]")
     if len(args.recording) != 1:
         raise ConfigError("recording", args.recording, "one recording per rig fit")
     rig = load_rig(args.config)
