@@ -123,12 +123,13 @@ def _has_torch() -> bool:
 QUICK_SEEDS, FULL_SEEDS = 10, 20
 
 _NOISY_EPILOG = """\
-protocols (durations measured on the 2-core development machine, AMD EPYC, AVX2, load 6-8):
-  default  every fast optimiser (no Bayesian optimisation), budgets 100 and 500, 10 seeds:
-           480 runs, about DEFAULT_MIN min; fast runs first, progress and ETA on stderr
-  --full   the thesis's Tables 4-5 protocol: every optimiser including the Bayesian peers
-           (skopt, optuna-gp, botorch; 3 seeds each), 20 seeds: about 900 runs, many hours
-           (one skopt run of 100 evaluations alone took 8 min); resumable with --out DIR
+protocols (measured on the 2-core development machine, AMD EPYC, AVX2):
+  default  every fast optimiser (13; no Bayesian optimisation), J1 and J2, budgets 100 and 500,
+           10 seeds: 520 runs, 205 CPU-seconds: about 3.5 min on an idle core, 14.5 min
+           measured with 2 cores shared at load 10; fast runs first, progress and ETA on stderr
+  --full   the thesis's Tables 4-5 protocol: every optimiser with 20 seeds, plus the Bayesian
+           peers (skopt, optuna-gp, botorch) on 3 seeds: 1 076 runs, many hours (one skopt run
+           of 100 evaluations alone: 171 CPU-s, 8 min at load 7); resumable with --out DIR
 
 examples:
   pamtune benchmark noisy --out reports/noisy            # the quick protocol
