@@ -227,18 +227,23 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(out)
         return 0
-    g = ", ".join(f"{k} = {v:.6g}" for k, v in res.recommended.items())
+    from ..params.labels import labels_for
+    lab = labels_for(params)
+    ou = lab.objective_unit(res.objective) if isinstance(res.objective, str) else ""
+    ou = f" {ou}" if ou else ""
+    g = ", ".join(f"{k} = {v:.6g}" + (f" {lab.gain_unit(k)}" if lab.gain_unit(k) else "")
+                  for k, v in res.recommended.items())
     print(f"study {res.study_name} ({res.storage_url}): {res.n_evaluations} evaluations "
           f"({res.n_replayed} replayed, {res.n_evaluated} new, {out['failed']} failed) in {res.wall_s:.2f} s")
     print(f"recommended ({res.recommendation_rule}): {g}")
-    print(f"  noise-free {res.objective} = {out['noise_free_objective']}")
+    print(f"  noise-free {res.objective} = {out['noise_free_objective']}{ou}")
     bo = res.best_observed
     if bo["gains"]:
         print("best observed: " + ", ".join(f"{k} = {v:.6g}" for k, v in bo["gains"].items())
-              + f" (observed {bo['cost']:.6g}, noise-free {out['best_observed']['noise_free_objective']})")
+              + f" (observed {bo['cost']:.6g}{ou}, noise-free {out['best_observed']['noise_free_objective']}{ou})")
     for r in out["thesis"]:
         print(f"  thesis Table {r['table']} test {r['test']} ({r['objective']}: kp={r['kp']}, ki={r['ki']}, "
-              f"kd={r['kd']}): noise-free {res.objective} = {r['cost']}")
+              f"kd={r['kd']}): noise-free {res.objective} = {r['cost']}{ou}")
     if s["out"]:
         print(f"report: {out['report'].get('summary')}")
     return 0
