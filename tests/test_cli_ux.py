@@ -180,3 +180,11 @@ def test_pyproject_license_is_spdx():
     assert isinstance(doc["project"]["license"], str)
     req = [r for r in doc["build-system"]["requires"] if r.startswith("setuptools")]
     assert req and int(req[0].split(">=")[1].split(".")[0]) >= 77
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+def test_disk_full_is_one_line():
+    """Writing an output on a full disk (/dev/full: every write fails with ENOSPC): one line, exit 1."""
+    p = _run("params", "write", "thesis-table1", "/dev/full")
+    assert p.returncode == 1 and "No space left on device" in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr and p.stderr.count("\n") == 1

@@ -118,6 +118,14 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(f"pamtune {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # the environment failed (disk full, file vanished): one line, exit 1
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        msg = f"{exc.strerror or exc}{where}"
+        if getattr(args, "json", False):
+            print(json.dumps({"error": msg, "type": type(exc).__name__}))
+        else:
+            print(f"pamtune {args.command}: error: {msg}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"pamtune {args.command}: interrupted", file=sys.stderr)
         return 130
