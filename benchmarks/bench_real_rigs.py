@@ -144,7 +144,9 @@ def rig_b(starts: int) -> dict:
                "vent_10_90_s": {"predicted": vp["predicted"]["rise_10_90_s"], "measured": vp["measured"]["rise_10_90_s"],
                                 "error_pct": _pct(vp["predicted"]["rise_10_90_s"], vp["measured"]["rise_10_90_s"])},
                "vent_final_pa": {"predicted": vp["predicted"]["final"], "measured": vp["measured"]["final"]},
-               "reestimated_on_vent": v["reestimated"]}
+               "reestimated_on_vent": v["reestimated"],
+               "vent_prediction_std_rms": {k: x["prediction_std_rms"] for k, x in v["signals"].items()},
+               "vent_not_known_from_fit": v["not_known_from_fit"]}
         out[label] = res
     # what the fill cannot know: free the exhaust ratio on the fill
     fr = rig.with_values(out["iso6358 (the rig file)"]["estimates"])
@@ -253,6 +255,11 @@ def _report(res: dict) -> None:
         print(f"- {k} = {v:.5g} +/- {r['stderr'][k]:.2g}: {r['verdicts'][k]}")
     print(f"\nexhaust conductance ratio freed on the fill: {b['exhaust from the fill']['verdict']} "
           f"(stderr {b['exhaust from the fill']['stderr']:.3g})")
+    print(f"vent prediction, the fit's own uncertainty (rms of 1 sigma): "
+          f"{json.dumps({k: round(x, 6) for k, x in r['vent_prediction_std_rms'].items()})}")
+    for k, x in r["vent_not_known_from_fit"].items():
+        print(f"vent prediction if {k} (not known from the fill, kept {x['value']:g}) is off by {x['off_by']}: "
+              f"rms change {json.dumps({s: round(y, 6) for s, y in x['rms_change_if_off'].items()})}")
     print("\n## Synthetic structural check\n")
     for k, v in res["synthetic"].items():
         print(f"- {k}: {json.dumps(v, default=float)}")

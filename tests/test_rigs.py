@@ -299,6 +299,12 @@ def test_fit_recovers_valve_rig_and_flags_the_unidentifiable():
                                                                          "valves.exhaust_conductance_ratio"], n_starts=1)
     assert "not identifiable" in f2.verdicts["valves.exhaust_conductance_ratio"]
     assert math.isinf(f2.stderr["valves.exhaust_conductance_ratio"])      # the uncertainty says so too
+    assert f2.estimates["valves.exhaust_conductance_ratio"] == true.get("valves.exhaust_conductance_ratio", 1.0)
+    # ... and the validation on the vent says what it matters for
+    v = validate_rig(f2.rig, rec, part="phase:vent", reestimate=False)
+    eff = v["not_known_from_fit"]["valves.exhaust_conductance_ratio"]["rms_change_if_off"]
+    assert eff["pressure"] > 0.05 * np.ptp(rec.signals["pressure"][rec.select("phase:vent")])
+    assert math.isfinite(v["signals"]["pressure"]["prediction_std_rms"])
     assert f2.verdicts["valves.supply_pressure_pa"] == "identified"
 
 
@@ -371,6 +377,9 @@ def test_cli_rig_b_fill_then_vent_with_per_recording_unknown(tmp_path):
     vent = v["transients"]["vent"]["pressure"]
     assert vent["measured"]["initial_rate_per_s"] < 0 and vent["predicted"]["rise_10_90_s"] > 0
     assert set(v["signals"]) == {"pressure", "position"}
+    assert v["signals"]["pressure"]["prediction_std_rms"] >= 0
+    # the exhaust (in the rig's unknowns) was not fitted on --fit's list: stays as the rig file says
+    assert v["not_known_from_fit"] == {}
 
 
 def test_cli_bad_rig_mapping_is_one_line(tmp_path):

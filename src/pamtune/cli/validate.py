@@ -62,7 +62,12 @@ def run(args: argparse.Namespace) -> int:
     if res["fixed"]:
         print(f"  fixed as fitted: {', '.join(res['fixed'])}")
     for s, e in res["signals"].items():
-        print(f"  {s:9s} rmse {e['rmse']:.4g} {e['unit']}  nrmse {100 * e['nrmse']:.2f} %  max {e['max_abs']:.4g} {e['unit']}")
+        print(f"  {s:9s} rmse {e['rmse']:.4g} {e['unit']}  nrmse {100 * e['nrmse']:.2f} %  max {e['max_abs']:.4g} {e['unit']}"
+              f"  (the fit's own uncertainty: {e['prediction_std_rms']:.3g} {e['unit']} rms)")
+    for k, v in res["not_known_from_fit"].items():
+        eff = ", ".join(f"{s} {x:.3g} {res['signals'][s]['unit']}" for s, x in v["rms_change_if_off"].items())
+        print(f"  not known from the fitted recording: {k} = {v['value']:.4g} (kept); off by {v['off_by']} it "
+              f"changes this prediction by {eff} rms")
     for c, lv in res.get("loops", {}).items():
         txt = ", ".join(f"{k} {1e3 * v['predicted_m']:.2f} vs {1e3 * v['measured_m']:.2f} mm" for k, v in lv.items()
                         if not math.isnan(v["measured_m"]))

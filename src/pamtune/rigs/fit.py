@@ -131,14 +131,17 @@ class RigFit:
             "known": {k: self.rig.get(k) for k in _known_names(self.rig)},
         }
 
+    def fitted_table(self) -> dict[str, Any]:
+        """The ``[fitted]`` table of the fitted rig (also set as ``self.rig.fitted``)."""
+        return {"recording": self.recording, "part": self.part, "estimates": self.estimates,
+                "stderr": self.stderr, "verdicts": self.verdicts,
+                "signals": {k: {kk: vv for kk, vv in v.items() if isinstance(vv, (int, float, str))}
+                            for k, v in self.signals.items()},
+                "correlations": {k: v for k, v in self.correlations.items()}, "notes": self.notes}
+
     def write_toml(self, path: str) -> str:
         """Write the fitted rig (estimates in place, a ``[fitted]`` table)."""
-        fitted = {"recording": self.recording, "part": self.part, "estimates": self.estimates,
-                  "stderr": self.stderr, "verdicts": self.verdicts,
-                  "signals": {k: {kk: vv for kk, vv in v.items() if isinstance(vv, (int, float, str))}
-                              for k, v in self.signals.items()},
-                  "correlations": {k: v for k, v in self.correlations.items()}, "notes": self.notes}
-        text = self.rig.to_toml(fitted)
+        text = self.rig.to_toml(self.fitted_table())
         with open(path, "w") as fh:
             fh.write(text)
         return str(path)
@@ -308,7 +311,9 @@ def fit_rig(rig: Rig, rec: Recording, part: str | None = None, names: Sequence[s
         lo, hi = prob.bounds[j]
         ref = abs(theta[j]) if _is_log(lo, hi) else max(abs(theta[j]), 0.01 * (hi - lo))
         rel = se[j] / ref if ref > 0 else math.inf
-        if norms[j] < 1e-9 * max(norms.max(), 1e-300) or not math.isfinite(rel) or rel > 1.0:
+        if dead[j]:
+            v = "not identifiable from this recording (no effect on it): kept at its start value"
+        elif norms[j] < 1e-9 * max(norms.max(), 1e-300) or not math.isfinite(rel) or rel > 1.0:
             v = "not identifiable from this recording"
         elif rel > 0.25:
             v = f"poorly identified (+/- {100 * rel:.0f} %)"
@@ -321,12 +326,15 @@ def fit_rig(rig: Rig, rec: Recording, part: str | None = None, names: Sequence[s
         if partners:
             v += "; correlated with " + ", ".join(partners)
         verdicts[n_] = v
+    if dead.any():   # no effect: whatever the search left there means nothing; keep the prior value
+        theta = np.where(dead, [rig.get(n_) for n_ in names], theta)
+        fitted = rig.with_values(dict(zip(names, theta)))
     notes = list(rec.notes)
     if cond > 1e6:
         top = sorted(weakest.items(), key=lambda kv: -abs(kv[1]))[:3]
         notes.append("the Jacobian is nearly rank deficient (condition %.3g): the combination %s is not determined"
                      % (cond, " ".join(f"{v:+.2f}*{k}" for k, v in top)))
-    return RigFit(
+    res = RigFit(
         rig=fitted, recording=rec.path, part=part or "all",
         estimates={n_: float(v) for n_, v in zip(names, theta)},
         initial={n_: float(rig.get(n_)) for n_ in names},
@@ -335,6 +343,8 @@ def fit_rig(rig: Rig, rec: Recording, part: str | None = None, names: Sequence[s
         correlations={a: {b: float(corr[i, j]) for j, b in enumerate(names) if j != i} for i, a in enumerate(names)},
         verdicts=verdicts, weakest_combination=weakest, condition_number=cond, signals=errs,
         n_residuals=int(N), n_simulations=prob.n_calls, wall_s=time.perf_counter() - t0, notes=notes)
+    res.rig.fitted = res.fitted_table()
+    return res
 
 
 # ---------------------------------------------------------------------------------------------
@@ -425,6 +435,62 @@ def figures(rig: Rig, rec: Recording, mask: np.ndarray, pred: dict[str, np.ndarr
     return out
 
 
+def prediction_uncertainty(rig: Rig, rec: Recording, mask: np.ndarray, pred: dict[str, np.ndarray],
+                           exclude: Sequence[str] = ()) -> tuple[dict[str, float], dict[str, Any]]:
+    """How sure a fitted rig is of its prediction on the rows ``mask``.
+
+    The fit's covariance (its ``[fitted]`` standard errors and correlations) is propagated linearly
+    through the replay (central differences): per signal, the RMS over the rows of the prediction's
+    standard deviation. Parameters the fit could not identify at all (infinite standard error) are
+    not averaged in: each is reported with the RMS change of the prediction when it is off by a factor
+    of 2 (log-bounded) or by a quarter of its bound range, so that what the fitted recording could
+    not tell, and what it matters for, is said rather than hidden.
+    """
+    f = rig.fitted or {}
+    se = {k: float(v) for k, v in f.get("stderr", {}).items() if k in rig.unknowns and k not in exclude}
+    corr = f.get("correlations", {})
+    names = [k for k in se if math.isfinite(se[k])]
+    inf_names = [k for k in se if not math.isfinite(se[k])]
+    outs = list(pred)
+    base = np.concatenate([pred[o] for o in outs])
+    sizes = [len(pred[o]) for o in outs]
+
+    def run(ch):
+        p = replay(rig.with_values(ch), rec, mask).signals
+        return np.concatenate([p[o] for o in outs])
+
+    cols = []
+    for k in names:
+        v = rig.get(k)
+        lo, hi = rig.unknowns[k]
+        h = max(1e-3 * abs(v), 1e-6 * (hi - lo)) if v != 0 else 1e-6 * (hi - lo)
+        cols.append((run({k: v + h}) - run({k: v - h})) / (2 * h))
+    band = np.zeros_like(base)
+    if cols:
+        J = np.stack(cols, axis=1)
+        C = np.array([[se[a] * se[b] * (1.0 if a == b else float(corr.get(a, {}).get(b, 0.0))) for b in names]
+                      for a in names])
+        band = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", J, C, J), 0.0))
+    unc, start = {}, 0
+    for o, n in zip(outs, sizes):
+        unc[o] = float(np.sqrt(np.mean(band[start:start + n] ** 2)))
+        start += n
+    unknown = {}
+    for k in inf_names:
+        v = rig.get(k)
+        lo, hi = rig.unknowns[k]
+        alt = [v * 2.0, v / 2.0] if _is_log(lo, hi) or (lo >= 0 and v > 0) else [v + 0.25 * (hi - lo), v - 0.25 * (hi - lo)]
+        eff, start = {}, 0
+        changes = [run({k: a}) - base for a in alt]
+        for o, n in zip(outs, sizes):
+            eff[o] = float(max(np.sqrt(np.mean(c[start:start + n] ** 2)) for c in changes))
+            start += n
+        unknown[k] = {"value": v, "rms_change_if_off": eff,
+                      "off_by": "a factor of 2" if len(alt) and alt[0] == v * 2.0 else "a quarter of its bounds",
+                      "verdict": f.get("verdicts", {}).get(k, "")}
+    return unc, unknown
+
+
 def validate_rig(rig: Rig, rec: Recording, part: str | None = None, reestimate: bool = True,
                  seed: int = 0) -> dict[str, Any]:
     """Replay ``rec`` (rows ``part``) through a fitted rig and score it.
@@ -438,6 +504,7 @@ def validate_rig(rig: Rig, rec: Recording, part: str | None = None, reestimate: 
     if reestimate and rig.per_recording:
         f = fit_rig(rig, rec, part, names=rig.per_recording, n_starts=1, seed=seed)
         r = f.rig
+        r.fitted = rig.fitted          # the rig's own fit (its covariance), not this re-estimation's
         re = {k: {"value": f.estimates[k], "stderr": f.stderr[k], "fitted_value": rig.get(k),
                   "verdict": f.verdicts[k], "unit": _unit(k)} for k in rig.per_recording}
     pred = replay(r, rec, mask).signals
@@ -445,6 +512,10 @@ def validate_rig(rig: Rig, rec: Recording, part: str | None = None, reestimate: 
     out: dict[str, Any] = {"rig": rig.name, "recording": rec.path, "part": part or "all",
                            "signals": signal_errors(pred, meas), "reestimated": re,
                            "fixed": [k for k in rig.unknowns if k not in re], "notes": list(rec.notes)}
+    unc, unknown = prediction_uncertainty(r, rec, mask, pred, exclude=list(re))
+    for o, v in unc.items():
+        out["signals"][o]["prediction_std_rms"] = v
+    out["not_known_from_fit"] = unknown
     out.update(figures(r, rec, mask, pred))
     out["_pred"] = pred
     out["_mask"] = mask
