@@ -34,23 +34,26 @@ def measure(name: str, budget: int, batch: int, noisy: bool, seed: int, rec: boo
     centre = np.array([800.0, 300.0, 15.0])
     scale = np.array([5000.0, 4000.0, 20.0])
     t_opt = 0.0
+    c_opt = 0.0
     n = 0
     while n < budget:
         m = min(batch, budget - n)
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         X = opt.ask(m)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         y = np.sum(((X - centre) / scale) ** 2, axis=1) + (0.01 * rng.standard_normal(m) if noisy else 0)
-        t2 = time.perf_counter()
+        c2, t2 = time.process_time(), time.perf_counter()
         opt.tell(X, y)
-        t3 = time.perf_counter()
+        t3, c3 = time.perf_counter(), time.process_time()
         t_opt += (t1 - t0) + (t3 - t2)
+        c_opt += (c1 - c0) + (c3 - c2)
         n += m
     t4 = time.perf_counter()
     if rec:
         opt.recommend()
     t_rec = time.perf_counter() - t4 if rec else float("nan")
-    return {"ms_per_eval": 1e3 * t_opt / budget, "recommend_ms": 1e3 * t_rec, "rule": opt.recommendation_rule}
+    return {"ms_per_eval": 1e3 * t_opt / budget, "cpu_ms_per_eval": 1e3 * c_opt / budget,
+            "recommend_ms": 1e3 * t_rec, "rule": opt.recommendation_rule}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -72,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
                     rows.append({"algorithm": name, "budget": budget, "batch": batch, "noisy": noisy,
                                  "ms_per_eval": statistics.median(r["ms_per_eval"] for r in rs),
                                  "ms_per_eval_max": max(r["ms_per_eval"] for r in rs),
+                                 "cpu_ms_per_eval": statistics.median(r["cpu_ms_per_eval"] for r in rs),
                                  "recommend_ms": statistics.median(r["recommend_ms"] for r in rs),
                                  "rule": rs[0]["rule"]})
     if a.json:
@@ -79,12 +83,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"ask+tell overhead per evaluation (median of {a.repeats}; target < {TARGET_MS} ms)\n")
     print("| algorithm | budget | batch | noisy | ask+tell ms/eval (median) | max | < 1 ms | "
-          "one recommend() ms | rule |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "CPU ms/eval (process time: load-independent) | one recommend() ms | rule |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         ok = "yes" if r["ms_per_eval"] < TARGET_MS else "**no**"
         print(f"| {r['algorithm']} | {r['budget']} | {r['batch']} | {r['noisy']} | {r['ms_per_eval']:.4f} | "
-              f"{r['ms_per_eval_max']:.4f} | {ok} | {r['recommend_ms']:.1f} | {r['rule']} |")
+              f"{r['ms_per_eval_max']:.4f} | {ok} | {r['cpu_ms_per_eval']:.4f} | {r['recommend_ms']:.1f} | "
+              f"{r['rule']} |")
     return 0
 
 
