@@ -100,3 +100,12 @@ def test_fit_dynamic_model_that_does_not_fit_is_flagged(tmp_path):
 def test_physical_limits(args, needle):
     p = run(*args)
     assert p.returncode == 2 and needle in p.stderr and p.stderr.count("\n") == 1, p.stderr
+
+
+def test_unreachable_setpoints_in_schedule_and_tune(tmp_path):
+    p = run("schedule", "thesis-table1", "--setpoints", "0.01,5")
+    assert p.returncode == 2 and "--setpoints" in p.stderr and p.stderr.count("\n") == 1, p.stderr
+    cfg = tmp_path / "far.toml"
+    cfg.write_text('base = "thesis-table1"\n[scenario]\nsetpoint = 0.5\n')
+    p = run("tune", str(cfg), "--budget", "2")
+    assert p.returncode == 2 and "scenario.setpoint" in p.stderr and p.stderr.count("\n") == 1, p.stderr

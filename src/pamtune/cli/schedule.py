@@ -67,7 +67,12 @@ def run(args: argparse.Namespace) -> int:
     sp = pick(args.setpoints, "setpoints")
     if sp is None:
         raise ConfigError("--setpoints", None, "operating points, e.g. --setpoints 0.005,0.01,0.02")
+    from ..params.labels import check_setpoint
+    for v in _floats(sp, "--setpoints"):  # every operating point must be reachable
+        check_setpoint(params, v, "--setpoints")
     ev = pick(args.eval_points, "eval_points")
+    for v in (_floats(ev, "--eval-points") if ev is not None else []):
+        check_setpoint(params, v, "--eval-points")
     progress = not args.json and sys.stderr.isatty() or bool(os.environ.get("PAMTUNE_PROGRESS"))
     res = tune_schedule(params, _floats(sp, "--setpoints"), pairs=pick(args.pairs, "pairs", "all"),
                         optimizer=pick(args.optimizer, "optimizer", "swoa"), budget=pick(args.budget, "budget", 300),

@@ -204,6 +204,8 @@ def run(args: argparse.Namespace) -> int:
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     params = load_params(args.config)
     s = resolve_settings(args, params)
+    from ..params.labels import check_setpoint
+    check_setpoint(params)
     noise = NoiseSpec(sensor_std=s["noise"], jitter=s["jitter"], seed=s["seed"])
     if s["bench"]:
         if noise.active:
