@@ -73,10 +73,9 @@ HARNESS_KEYS = ("controller.kp", "controller.ki", "controller.kd", "controller.r
 HARNESS_LANE = {"kp": "controller.kp", "ki": "controller.ki", "kd": "controller.kd",
                 "ulim": "controller.output_limit", "sp": "scenario.setpoint", "tstep": "scenario.step_time_s",
                 "noise": "sensor.noise_std", "quant": "sensor.quantisation"}
-for _k, _key in (("tf", "controller.derivative_filter_s"), ("b", "controller.setpoint_weight")):
-    if _key in FIELD_BY_KEY:   # the PID's derivative filter and set-point weight (issue 10)
-        HARNESS_LANE[_k] = _key
-        HARNESS_KEYS = HARNESS_KEYS + (_key,)
+# the PID's derivative filter and set-point weight (pamtune.control.pid)
+HARNESS_LANE.update(tf="controller.derivative_filter_s", b="controller.setpoint_weight")
+HARNESS_KEYS = HARNESS_KEYS + ("controller.derivative_filter_s", "controller.setpoint_weight")
 #: Short names accepted for per-instance inputs of every plant.
 ALIASES = {"kp": "controller.kp", "ki": "controller.ki", "kd": "controller.kd", "setpoint": "scenario.setpoint"}
 

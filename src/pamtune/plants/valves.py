@@ -15,7 +15,6 @@ step means.
 """
 from __future__ import annotations
 
-import inspect
 from typing import Any, Mapping
 
 import numpy as np
@@ -35,8 +34,7 @@ DERIVED_NAMES = ["load_M", "load_r", "load_k", "load_q_s", "load_c_q", "load_g",
                  "q0", "m0"]
 
 
-#: pwm_step takes the start phase (pwm.start_phase, issue 10)
-_PWM_PHASE = "on_idle" in inspect.signature(pwm_step).parameters
+#: pwm.start_phase as the compile-time constant of :func:`actuate` (1.0 = on-phase first)
 START_PHASES = {"on": 1, "off": 0}
 
 
@@ -66,20 +64,7 @@ def _actuate_phase(u, pwm_q_fill, pwm_on_fill, pwm_q_exh, pwm_on_exh, a_fill, a_
     return qf, onf, qe, one, af_end, ae_end, af, ae
 
 
-@physics_inline
-def _actuate_classic(u, pwm_q_fill, pwm_on_fill, pwm_q_exh, pwm_on_exh, a_fill, a_exh, pwm_frequency_hz, valve_k,
-                     valve_kbar, dt):
-    """PWM of both valves and their openings over one step (see the module docstring)."""
-    duty_f = u if u > 0.0 else 0.0
-    duty_e = -u if u < 0.0 else 0.0
-    qf, onf, mean_f = pwm_step(pwm_q_fill, pwm_on_fill, duty_f, pwm_frequency_hz, dt)
-    qe, one, mean_e = pwm_step(pwm_q_exh, pwm_on_exh, duty_e, pwm_frequency_hz, dt)
-    af_end, af = valve_opening_step(a_fill, mean_f, valve_k, valve_kbar)
-    ae_end, ae = valve_opening_step(a_exh, mean_e, valve_k, valve_kbar)
-    return qf, onf, qe, one, af_end, ae_end, af, ae
-
-
-actuate = _actuate_phase if _PWM_PHASE else _actuate_classic
+actuate = _actuate_phase
 
 
 @physics_inline
@@ -126,18 +111,28 @@ def valid(q, m, muscle_thread_length_m, muscle_initial_length_m, load_r, load_q_
 
 def pack(params: Mapping[str, Any], inputs: Mapping[str, Any] | None, n: int | None, dt: float,
          initial_y: Any = None) -> tuple[dict[str, Any], int]:
-    """Per-instance values from :func:`pamtune.sim.pack.pack` (the classic kernel's packing)."""
-    from ..sim import kernel as K
+    """Per-instance values from :func:`pamtune.sim.pack.pack` (the classic kernel's packing: the
+    one derivation of the load constants, the initial gas mass and the ``initial_y`` equilibrium)."""
     from ..sim.pack import pack as classic_pack
 
     P = classic_pack(params, inputs, n=n, initial_y=initial_y)
-    n = P.shape[0]
-    vals: dict[str, Any] = {ident(f.key): P[:, KERNEL_INDEX[f.key]] for f in KERNEL_FIELDS}
+    vals = values_from_matrix(P, dt)
     for f in FIELDS:
         if not f.kernel:
             vals[ident(f.key)] = params[f.key]
+    return vals, P.shape[0]
+
+
+def values_from_matrix(P: np.ndarray, dt: float) -> dict[str, Any]:
+    """Per-instance values of this plant from the classic kernel's parameter matrix ``P``
+    (:data:`pamtune.sim.kernel.KERNEL_FIELDS` columns, then :data:`pamtune.sim.kernel.DERIVED`)."""
+    from ..sim import kernel as K
+
+    n = P.shape[0]
+    vals: dict[str, Any] = {ident(f.key): P[:, KERNEL_INDEX[f.key]] for f in KERNEL_FIELDS}
     for j, name in enumerate(DERIVED_NAMES):
         vals[name] = P[:, K.N_PARAMS - len(K.DERIVED) + j]
+    vals["cap"] = P[:, K.I_CAP]
     tau = P[:, KERNEL_INDEX["valve.switching_time_s"]]
     k = np.empty(n)
     kbar = np.empty(n)
@@ -148,27 +143,27 @@ def pack(params: Mapping[str, Any], inputs: Mapping[str, Any] | None, n: int | N
     vals["valve_kbar"] = kbar
     vals["init_q"] = vals["q0"]
     vals["init_m"] = vals["m0"]
-    for s in ("qd", "pwm_q_fill", "pwm_on_fill", "pwm_q_exh", "pwm_on_exh", "a_fill", "a_exh"):
+    for s in ("qd", "pwm_q_fill", "pwm_q_exh", "a_fill", "a_exh"):
         vals["init_" + s] = np.zeros(n)
-    if _PWM_PHASE:   # the capacitors wait, empty, in the start phase
-        on0 = float(START_PHASES[params["pwm.start_phase"]])
-        vals["init_pwm_on_fill"] = np.full(n, on0)
-        vals["init_pwm_on_exh"] = np.full(n, on0)
-        # the state of a PWM capacitor at duty 0, from the model itself (see _actuate_phase)
-        f = P[:, KERNEL_INDEX["pwm.frequency_hz"]]
-        iq = np.empty(n)
-        ion = np.empty(n)
-        for fv in np.unique(f):
-            a = pwm_step(0.0, on0, 0.0, float(fv), dt, on0)
-            b = pwm_step(0.5, 1.0 - on0, 0.0, float(fv), dt, on0)
-            if a != b or a[2] != 0.0:  # pragma: no cover - the PWM model changed: the shortcut is invalid
-                raise RuntimeError("pamtune.models.pwm.pwm_step at duty 0 now depends on its state; "
-                                   "pamtune.plants.valves._actuate_phase must compute both valves")
-            sel = f == fv
-            iq[sel], ion[sel] = a[0], a[1]
-        vals["pwm_idle_q"] = iq
-        vals["pwm_idle_on"] = ion
-    return vals, n
+    # the capacitors wait, empty, in the start phase (the classic kernel's I_PWM0 column)
+    on0 = P[:, K.I_PWM0]
+    vals["init_pwm_on_fill"] = on0
+    vals["init_pwm_on_exh"] = on0
+    # the state of a PWM capacitor at duty 0, from the model itself (see _actuate_phase)
+    f = P[:, KERNEL_INDEX["pwm.frequency_hz"]]
+    iq = np.empty(n)
+    ion = np.empty(n)
+    for fv, ov in np.unique(np.stack([f, on0], axis=1), axis=0) if n else []:
+        a = pwm_step(0.0, ov, 0.0, float(fv), dt, ov)
+        b = pwm_step(0.5, 1.0 - ov, 0.0, float(fv), dt, ov)
+        if a != b or a[2] != 0.0:  # pragma: no cover - the PWM model changed: the shortcut is invalid
+            raise RuntimeError("pamtune.models.pwm.pwm_step at duty 0 now depends on its state; "
+                               "pamtune.plants.valves._actuate_phase must compute both valves")
+        sel = (f == fv) & (on0 == ov)
+        iq[sel], ion[sel] = a[0], a[1]
+    vals["pwm_idle_q"] = iq
+    vals["pwm_idle_on"] = ion
+    return vals
 
 
 PLANT = Plant(
@@ -180,9 +175,9 @@ PLANT = Plant(
     memory=("pwm_q_fill", "pwm_on_fill", "pwm_q_exh", "pwm_on_exh", "a_fill", "a_exh"),
     inputs=("fill_opening", "exhaust_opening"),
     outputs=("tension_n", "pressure_gauge_pa"),
-    derived=tuple(DERIVED_NAMES) + ("valve_k", "valve_kbar") + (("pwm_idle_q", "pwm_idle_on") if _PWM_PHASE else ()),
+    derived=tuple(DERIVED_NAMES) + ("valve_k", "valve_kbar", "pwm_idle_q", "pwm_idle_on"),
     rhs=rhs, actuate=actuate, measure=measure, valid=valid,
-    switches={"valve.law": LAWS, **({"pwm.start_phase": START_PHASES} if _PWM_PHASE else {})},
+    switches={"valve.law": LAWS, "pwm.start_phase": START_PHASES},
     peak=("pressure_gauge_pa", "max_pressure_pa"),
     unit="m or deg",
     pack=pack,

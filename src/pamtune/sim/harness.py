@@ -50,15 +50,6 @@ from . import kernel as _K
 from .kernel import splitmix
 
 
-def _pid_is_new() -> bool:
-    import inspect
-
-    from ..control.pid import pid_update
-    return "ep" in inspect.signature(pid_update).parameters
-
-
-#: pid_update with set-point weighting and a derivative filter (the issue-10 signature)
-_PID_NEW = _pid_is_new()
 
 #: Metric columns of ``out`` (the classic kernel's, so objectives and reports read both alike).
 OUT_FIELDS = list(_K.OUT_FIELDS)
@@ -472,16 +463,11 @@ class _Gen:
         e(f"yq = quant * math.floor(y * W[{R('s:iquant')}, i] + 0.5)", b + 5)
         e("y = yq if quant > 0.0 else y", b + 5)
         e("e = sp - y", b + 5)
-        if _PID_NEW:   # with set-point weighting and a derivative filter (issue 10)
-            e(f"ep = W[{H['b']}, i] * sp - y", b + 5)
-            e(f"u, integ, dnew = pid_update(e, ep, y, W[{R('s:eprev')}, i], W[{R('s:yprev')}, i], W[{R('s:integ')}, i], "
-              f"W[{R('s:dprev')}, i], Ts, W[{H['kp']}, i], W[{H['ki']}, i], W[{H['kd']}, i], W[{H['tf']}, i], "
-              f"W[{H['ulim']}, i], {self.aw}, {self.dmeas}, {first}, {self.corr})", b + 5)
-            e(f"W[{R('s:dprev')}, i] = dnew", b + 5)
-        else:
-            e(f"u, integ = pid_update(e, y, W[{R('s:eprev')}, i], W[{R('s:yprev')}, i], W[{R('s:integ')}, i], Ts, "
-              f"W[{H['kp']}, i], W[{H['ki']}, i], W[{H['kd']}, i], W[{H['ulim']}, i], {self.aw}, {self.dmeas}, "
-              f"{first}, {self.corr})", b + 5)
+        e(f"ep = W[{H['b']}, i] * sp - y", b + 5)   # set-point weighting (b = 1: ep = e)
+        e(f"u, integ, dnew = pid_update(e, ep, y, W[{R('s:eprev')}, i], W[{R('s:yprev')}, i], W[{R('s:integ')}, i], "
+          f"W[{R('s:dprev')}, i], Ts, W[{H['kp']}, i], W[{H['ki']}, i], W[{H['kd']}, i], W[{H['tf']}, i], "
+          f"W[{H['ulim']}, i], {self.aw}, {self.dmeas}, {first}, {self.corr})", b + 5)
+        e(f"W[{R('s:dprev')}, i] = dnew", b + 5)
         e(f"W[{R('s:integ')}, i] = integ; W[{R('s:eprev')}, i] = e; W[{R('s:yprev')}, i] = y", b + 5)
         e(f"W[{R('s:ymeas')}, i] = y; W[{R('s:u')}, i] = u", b + 5)
         if nd:
