@@ -10,30 +10,40 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
-def response_window(results: Sequence, factor: float = 4.0, min_fraction: float = 0.02) -> float:
+def response_window(results: Sequence, factor: float = 4.0, min_fraction: float = 0.02,
+                    coarse_band: float = 0.1) -> float:
     """End of the time window in which the step responses of ``results`` happen [s after t0].
 
-    ``factor`` times the median 98 % time (first entry into the 2 % band) of the responses that
-    reach it (a single slow one does not stretch the window: the inset shows the whole record),
-    at least ``min_fraction`` of the record; the whole record if none reaches it.
+    The larger of ``factor`` times the median 98 % time (first entry into the 2 % band) and 1.2
+    times the median time after which the responses stay within ``coarse_band`` of the step
+    (an overshoot's decay; a small limit cycle stays inside it), over the responses that reach
+    the band: a single slow response does not stretch the window (the inset shows the whole
+    record). At least ``min_fraction`` of the record; the whole record if none reaches the band.
     """
-    t98 = []
+    t98, t_in = [], []
     span = 0.0
     for r in results:
         t = np.asarray(r.t, float)
         span = max(span, float(t[-1] - t[0]))
         sp = np.asarray(r.signals["setpoint"], float)
         y = np.asarray(r.y, float)
-        y0 = float(getattr(r, "metrics", {}).get("y0", y[0])) if hasattr(r, "metrics") else float(y[0])
+        y0 = float(r.metrics.get("y0", y[0])) if isinstance(getattr(r, "metrics", None), dict) else float(y[0])
         step = float(sp[-1] - y0)
         if step == 0 or not np.all(np.isfinite(y)):
             continue
-        inside = np.flatnonzero(np.abs(y - sp[-1]) <= 0.02 * abs(step))
+        err = np.abs(y - sp[-1])
+        inside = np.flatnonzero(err <= 0.02 * abs(step))
         if inside.size:
             t98.append(float(t[inside[0]] - t[0]))
+        out = np.flatnonzero(err > coarse_band * abs(step))
+        if out.size < t.size:
+            t_in.append(float(t[min(out[-1] + 1, t.size - 1)] - t[0]) if out.size else 0.0)
     if not t98 or span <= 0:
         return span
-    return float(min(span, max(factor * float(np.median(t98)), min_fraction * span)))
+    w = factor * float(np.median(t98))
+    if t_in:
+        w = max(w, 1.2 * float(np.median(t_in)))
+    return float(min(span, max(w, min_fraction * span)))
 
 
 def plot_response(results: Sequence, labels: Sequence[str] | None = None, path: str | None = None,
