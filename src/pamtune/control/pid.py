@@ -82,21 +82,22 @@ def pid_update(e, ep, y, e_prev, y_prev, integ, d_prev, dt, kp, ki, kd, tf, u_li
     (float, float, float)
         Saturated output ``u``, the new integral and the new filtered derivative.
     """
-    if first or dt <= 0.0:
-        d_raw = 0.0
-    elif d_on_meas:
-        d_raw = -(y - y_prev) / dt
-    else:
-        d_raw = (e - e_prev) / dt
-    a = tf / (tf + dt) if tf > 0.0 else 0.0
-    d = a * d_prev + (1.0 - a) * d_raw if tf > 0.0 else d_raw
+    # written as selects combined with bitwise & / | (no short-circuit branches) so that the
+    # simulator's lane loops stay branch-free; the results are those of the if/else form
+    no_history = first | (dt <= 0.0)
+    h = 1.0 if no_history else dt   # no division by zero on the branch that is not taken
+    d_raw = -(y - y_prev) / h if d_on_meas else (e - e_prev) / h
+    d_raw = 0.0 if no_history else d_raw
+    filtered = tf > 0.0
+    a = tf / (tf + dt) if filtered else 0.0
+    d = a * d_prev + (1.0 - a) * d_raw if filtered else d_raw
     new_integ = integ + e * dt
     u = correction(kp * ep + ki * new_integ + kd * d, corr)
-    if u > u_lim or u < -u_lim:
-        if anti_windup and (u > 0.0) == (e > 0.0):
-            new_integ = integ
-            u = correction(kp * ep + ki * new_integ + kd * d, corr)
-        u = min(max(u, -u_lim), u_lim)
+    saturated = (u > u_lim) | (u < -u_lim)
+    clamp = saturated & anti_windup & ((u > 0.0) == (e > 0.0))
+    new_integ = integ if clamp else new_integ
+    u = correction(kp * ep + ki * integ + kd * d, corr) if clamp else u
+    u = min(max(u, -u_lim), u_lim) if saturated else u
     return u, new_integ, d
 
 

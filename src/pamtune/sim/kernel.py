@@ -234,8 +234,8 @@ def lane_controller(W, buf, i, t, Ts, pos, noise, first, anti_windup, d_on_meas,
 def lane_plant(W, i, t, dt, method, law, stop_cross, cap_metric):
     """Advance lane ``i`` from ``t`` to ``t + dt``: PWM, valves, plant, health, objectives.
 
-    Written without early exits (every store unconditional, conditions as selects) so that the
-    compiled lane loop vectorises. A lane that has stopped keeps integrating, but its results
+    Written without early exits (every store unconditional, conditions as selects, combined with
+    bitwise ``&`` rather than short-circuit ``and``) so that the compiled lane loop vectorises. A lane that has stopped keeps integrating, but its results
     are frozen.
     """
     f_pwm = W[I_FPWM, i]
@@ -279,12 +279,13 @@ def lane_plant(W, i, t, dt, method, law, stop_cross, cap_metric):
     # ---- health
     L = W[I_THREAD, i]
     l = muscle_length(q, W[I_L_INIT, i], W[I_RQ, i], W[I_QREF, i])
-    finite = math.isfinite(q) and math.isfinite(qd) and math.isfinite(m)
-    inside = l > 1e-3 * L and l < L and m > 0.0
-    ok = active and finite and inside
+    # conditions combined with bitwise & (no short-circuit branches): selects, not jumps
+    finite = math.isfinite(q) & math.isfinite(qd) & math.isfinite(m)
+    inside = (l > 1e-3 * L) & (l < L) & (m > 0.0)
+    ok = active & finite & inside
     status = W[S_STATUS, i]
-    status = STATUS_DIVERGED if (active and not finite) else status
-    status = STATUS_GEOMETRY if (active and finite and not inside) else status
+    status = STATUS_DIVERGED if (active & (not finite)) else status
+    status = STATUS_GEOMETRY if (active & finite & (not inside)) else status
     W[S_PG, i] = pg if ok else W[S_PG, i]  # at the start of the step: what p_max is taken over
     W[S_TEND, i] = t_new if ok else W[S_TEND, i]
     # ---- objectives on the true output
@@ -301,27 +302,27 @@ def lane_plant(W, i, t, dt, method, law, stop_cross, cap_metric):
     W[S_IAE, i] = iae if ok else W[S_IAE, i]
     W[S_ITAE, i] = itae if ok else W[S_ITAE, i]
     W[S_ISE, i] = ise if ok else W[S_ISE, i]
-    W[S_PMAX, i] = pg if (ok and pg > W[S_PMAX, i]) else W[S_PMAX, i]
-    stepped = ok and t_new >= t_step
+    W[S_PMAX, i] = pg if (ok & (pg > W[S_PMAX, i])) else W[S_PMAX, i]
+    stepped = ok & (t_new >= t_step)
     tr = t_new - t_step
     direction = W[S_DIR, i]
     prog = direction * (y - y0) / W[S_STEP, i]
-    W[S_T10, i] = tr if (stepped and prog >= 0.1 and W[S_T10, i] < 0.0) else W[S_T10, i]
-    W[S_T90, i] = tr if (stepped and prog >= 0.9 and W[S_T90, i] < 0.0) else W[S_T90, i]
-    W[S_T98, i] = tr if (stepped and prog >= 0.98 and W[S_T98, i] < 0.0) else W[S_T98, i]
+    W[S_T10, i] = tr if (stepped & (prog >= 0.1) & (W[S_T10, i] < 0.0)) else W[S_T10, i]
+    W[S_T90, i] = tr if (stepped & (prog >= 0.9) & (W[S_T90, i] < 0.0)) else W[S_T90, i]
+    W[S_T98, i] = tr if (stepped & (prog >= 0.98) & (W[S_T98, i] < 0.0)) else W[S_T98, i]
     over = direction * (y - sp_final)
-    W[S_OS, i] = over if (stepped and over > W[S_OS, i]) else W[S_OS, i]
-    higher = stepped and direction * (y - W[S_PEAK, i]) > 0.0
+    W[S_OS, i] = over if (stepped & (over > W[S_OS, i])) else W[S_OS, i]
+    higher = stepped & (direction * (y - W[S_PEAK, i]) > 0.0)
     W[S_PEAK, i] = y if higher else W[S_PEAK, i]
     W[S_TPEAK, i] = tr if higher else W[S_TPEAK, i]
-    W[S_TSET, i] = tr if (stepped and abs(y - sp_final) > 0.02 * W[S_STEP, i]) else W[S_TSET, i]
-    crossed = stepped and over > 0.0
+    W[S_TSET, i] = tr if (stepped & (abs(y - sp_final) > 0.02 * W[S_STEP, i])) else W[S_TSET, i]
+    crossed = stepped & (over > 0.0)
     W[S_TLAST, i] = tr if crossed else W[S_TLAST, i]
-    status = STATUS_CROSSED if (crossed and stop_cross) else status
+    status = STATUS_CROSSED if (crossed & stop_cross) else status
     val = iae if cap_metric == 0 else (itae if cap_metric == 1 else ise)
-    status = STATUS_CAPPED if (ok and cap_metric >= 0 and val > W[I_CAP, i]) else status
+    status = STATUS_CAPPED if (ok & (cap_metric >= 0) & (val > W[I_CAP, i])) else status
     W[S_STATUS, i] = status
-    W[S_ACTIVE, i] = 1.0 if (ok and status == STATUS_OK) else 0.0
+    W[S_ACTIVE, i] = 1.0 if (ok & (status == STATUS_OK)) else 0.0
 
 
 @physics
