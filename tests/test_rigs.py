@@ -341,8 +341,9 @@ def test_cli_fit_and_validate_rig_a_end_to_end(tmp_path):
     r = _pamtune("fit", "dynamic", STAIR, "--config", RIG_A, "--part", "cycle:1", "--starts", "1", "--fit",
                  "load.force_n,muscle.braid_angle_deg,hysteresis.radius_pa,regulator.gain_pa_per_v,regulator.dead_band_v",
                  "--out", fitted, "--json", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
+    assert r.returncode == (3 if out["problems"] else 0), r.stderr      # exit 3: not trusted, with reasons
+    assert out["trusted"] == (not out["problems"])
     assert set(out["estimates"]) == set(out["stderr"]) == set(out["verdicts"])
     assert out["correlations"]["load.force_n"]["muscle.braid_angle_deg"] == pytest.approx(
         out["correlations"]["muscle.braid_angle_deg"]["load.force_n"])
@@ -369,7 +370,13 @@ def test_cli_rig_b_fill_then_vent_with_per_recording_unknown(tmp_path):
     r = _pamtune("fit", "dynamic", AARL, "--config", RIG_B, "--part", "phase:fill", "--starts", "1", "--fit",
                  "load.force_n,load.stiffness_n_per_m,valves.supply_pressure_pa,valves.fill_conductance_m3_per_s_pa",
                  "--out", fitted, "--json", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert r.returncode == (3 if out["problems"] else 0), r.stderr
+    # the whole rig file's unknowns: the exhaust cannot be known from the fill -> not trusted, exit 3
+    r2 = _pamtune("fit", "dynamic", AARL, "--config", RIG_B, "--part", "phase:fill", "--starts", "1",
+                  "--fit", "valves.supply_pressure_pa,valves.exhaust_conductance_ratio", cwd=tmp_path)
+    assert r2.returncode == 3 and "valves.exhaust_conductance_ratio is not identifiable" in r2.stderr
+    assert "Traceback" not in r2.stderr
     r = _pamtune("validate", fitted, AARL, "--part", "phase:vent", "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     v = json.loads(r.stdout)

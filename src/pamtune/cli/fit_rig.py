@@ -3,7 +3,9 @@
 When ``--config`` is a rig description (a TOML file with a ``[recording]`` table, see
 ``docs/real_rigs.md``), ``pamtune fit dynamic`` reads the recording as the rig says, replays its
 inputs through the rig model and estimates the rig's ``[unknowns]`` (or those named by ``--fit``),
-with standard errors, correlations and a verdict per parameter. Example::
+with standard errors, correlations and a verdict per parameter; like every fit it exits 3, with the
+reasons on stderr, when the result cannot be trusted (an unknown the recording does not identify,
+a fitted signal above 10 % nrmse). Example::
 
     pamtune fit dynamic ../shared/data/real/static_threshold_hysteresis_step_0p10v_settle_time_600ms_p_voltage_bar.csv \\
         --config examples/real/dmsp10-regulator/rig.toml --part cycle:1 --out fitted.toml --plot fit.png
@@ -57,9 +59,11 @@ def run_rig(args: argparse.Namespace, default_fit: str) -> int:
         out["plot"] = str(args.plot)
     if args.out:
         out["out"] = fit.write_toml(args.out)
+    from .fit import report_problems
+
     if args.json:
         print_json(out)
-        return 0
+        return report_problems("fit dynamic", out["problems"])
     print(f"rig fit of {rig.name} on {rec.path} ({fit.part}): {fit.n_residuals} residuals, "
           f"{fit.n_simulations} replays, {fit.wall_s:.1f} s")
     for n in fit.notes:
@@ -73,4 +77,4 @@ def run_rig(args: argparse.Namespace, default_fit: str) -> int:
         print(f"  plot: {args.plot}")
     if args.out:
         print(f"  fitted rig: {out['out']}")
-    return 0
+    return report_problems("fit dynamic", out["problems"])   # exit 3 when the fit cannot be trusted

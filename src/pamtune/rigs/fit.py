@@ -129,7 +129,24 @@ class RigFit:
             "n_residuals": self.n_residuals, "n_simulations": self.n_simulations, "wall_s": self.wall_s,
             "notes": self.notes,
             "known": {k: self.rig.get(k) for k in _known_names(self.rig)},
+            "problems": self.problems(), "trusted": not self.problems(),
         }
+
+    def problems(self, max_nrmse: float = 0.10) -> list[str]:
+        """Why this fit cannot be trusted (empty: nothing found): unknowns that this recording does
+        not identify, and fitted signals with an nrmse above ``max_nrmse`` (the model does not
+        explain the recording)."""
+        out = []
+        for k, v in self.estimates.items():
+            verdict = self.verdicts[k]
+            if "not identifiable" in verdict:
+                why = " (no effect on it: kept at its start value)" if "no effect" in verdict else ""
+                out.append(f"{k} is not identifiable from this recording{why}: {v:.6g} +- {self.stderr[k]:.3g}")
+        for sig, e in self.signals.items():
+            if not e["nrmse"] <= max_nrmse:
+                out.append(f"the model does not explain the recording: {sig} nrmse {100 * e['nrmse']:.1f} % "
+                           f"(> {100 * max_nrmse:.0f} %)")
+        return out
 
     def fitted_table(self) -> dict[str, Any]:
         """The ``[fitted]`` table of the fitted rig (also set as ``self.rig.fitted``)."""
