@@ -106,6 +106,30 @@ def test_trickling_sender_cannot_hold_a_connection(tmp_path, cleanup):
     srv.stop()
 
 
+def test_busy_answered_with_a_reply_when_every_connection_is_handling(tmp_path):
+    """The one admitted connection is inside a request (the test holds the server's state lock, so
+    the request waits in the server): a newcomer gets a ``busy`` error reply, not a silent close."""
+    from pamtune.bench.drivers import VirtualDriver
+    from pamtune.bench.server import BenchServer
+    from pamtune.params import load_params
+    p = load_params(str(_cfg(tmp_path, "max_connections = 1")))
+    srv = BenchServer(p, VirtualDriver(p, seed=1), port=0, state_dir=tmp_path / "st", realtime_factor=10.0)
+    srv.start()
+    host, port = srv.address
+    try:
+        with socket.create_connection((host, port), timeout=20) as a:
+            with srv.lock:
+                a.sendall(pr.encode_frame(pr.make_message("status", {})))
+                wait_for(lambda: any(c.phase == "handling" for c in list(srv._conns.values())), 20)
+                with socket.create_connection((host, port), timeout=20) as b:
+                    r = pr.recv_frame(b)
+                assert r["type"] == "error" and r["body"]["code"] == "busy"
+            assert pr.recv_frame(a)["type"] == "reply"  # the request in progress was answered
+        assert srv.counters["rejected"]["busy"] == 1
+    finally:
+        srv.stop()
+
+
 # ---- item 7: captured signed requests are replays after a restart too ----------------------------
 
 def _send(url: str, frame: bytes) -> dict:

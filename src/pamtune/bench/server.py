@@ -654,10 +654,10 @@ class BenchServer:
             self._log_limited(logging.INFO, "bench: evicted %s connection from %s (connection cap %d reached)",
                               "an authenticated" if evicted.authed else "an unauthenticated", evicted.peer,
                               self.max_connections)
-        if conn is None:
-            self._reject("busy", f"{self.max_connections} connections, all handling requests; try again", peer)
+        if conn is None:  # answer first (counting takes the state lock, which a request may hold)
             self._reply(sock, "error", {"code": "busy", "message": f"server busy ({self.max_connections} "
                                         "connections handling requests); try again"}, None)
+            self._reject("busy", f"{self.max_connections} connections, all handling requests; try again", peer)
             return None
         return conn
 
