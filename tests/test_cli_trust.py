@@ -1,12 +1,14 @@
 """Results that cannot be trusted are flagged, physical limits are checked, and commands fit
 together (issue 10, items 18 and 19). Real `pamtune` processes."""
 import json
+import tomllib
 import subprocess
 import sys
 
 import pytest
 
 from pamtune.ident import static_fit as sf
+from pamtune.params import load_params
 
 
 def run(*args):
@@ -37,6 +39,10 @@ def test_fit_static_underdetermined_and_unphysical(tmp_path):
     d = json.loads(j.stdout)
     assert j.returncode == 3 and d["trusted"] is False and d["rank_deficient"] is True
     assert all(v is None for v in d["stderr"].values())  # NaN -> null: no fake 1e-17
+    out = tmp_path / "fit.toml"
+    assert run("fit", "static", str(csv), "--model", "elastic", "--out", str(out)).returncode == 3
+    rec = tomllib.loads(out.read_text())["fit"]
+    assert rec["trusted"] is False and any("underdetermined" in m for m in rec["problems"])
 
 
 def test_fit_static_good_fit_is_trusted():
@@ -85,9 +91,13 @@ def test_fit_dynamic_model_that_does_not_fit_is_flagged(tmp_path):
     """Recorded at 3 bar, fitted with 6 bar and only the valve time free: chi-square ~1e5."""
     csv = tmp_path / "three_bar.csv"
     assert run("simulate", "--duration", "0.3", "--set", "supply.gauge_pressure_pa=3e5", "--csv", str(csv)).returncode == 0
-    p = run("fit", "dynamic", str(csv), "--fit", "valve.switching_time_s", "--noise", "2e-5", "--starts", "1")
+    out = tmp_path / "fitted.toml"
+    p = run("fit", "dynamic", str(csv), "--fit", "valve.switching_time_s", "--noise", "2e-5", "--starts", "1",
+            "--out", str(out))
     assert p.returncode == 3, p.stderr
     assert "does not explain the recording" in p.stderr and "Traceback" not in p.stderr
+    verdict = load_params(out).extra["fit"]["verdict"]  # the written set says so too, and still loads
+    assert verdict["trusted"] is False and verdict["problems"]
 
 
 @pytest.mark.parametrize("args,needle", [

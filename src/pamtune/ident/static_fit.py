@@ -651,6 +651,8 @@ def write_params_toml(fit: FitResult, path: str | Path, source: str = "") -> Pat
             "stderr": {k: v for k, v in fit.stderr.items()},
             "errors": {**{f"train_{k}": v for k, v in fit.train.items()},
                        **{f"test_{k}": v for k, v in fit.test.items()}},
+            "trusted": fit.trusted,
+            "problems": list(fit.problems),
         }
     }
     frag = fit.model.muscle_fragment()
