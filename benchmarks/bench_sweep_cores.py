@@ -67,6 +67,23 @@ def _child_run(args: list[str]) -> dict:
             "load_after": [round(v, 2) for v in os.getloadavg()], "summary": out}
 
 
+_BURN = "import time\nt = time.process_time() + {s}\nx = 0\nwhile time.process_time() < t:\n    x += 1\n"
+
+
+def burner(n: int, cpu_s: float = 5.0) -> dict:
+    """The cores a perfectly parallel job (n processes each burning ``cpu_s`` CPU-seconds) gets right
+    now: the most any job could keep busy under the current load."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen([sys.executable, "-c", _BURN.format(s=cpu_s)]) for _ in range(n)]
+    for pr in procs:
+        pr.wait()
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"processes": n, "wall_s": wall, "cpu_s": cpu, "cores_busy": cpu / wall}
+
+
 def in_process(grid: str, duration: float | None, workdir: Path) -> dict:
     extra = [] if duration is None else ["--duration", str(duration)]
     # warm the kernel cache (a compile would count as single-core time)
@@ -76,6 +93,18 @@ def in_process(grid: str, duration: float | None, workdir: Path) -> dict:
                     str(workdir / "cores.zarr"), "--json", *extra])
     n = os.cpu_count() or 1
     busy_others = max(0.0, min(r["load_before"][0], r["load_after"][0]) - 0.0)
+    # slot utilisation: the share of the sweep's wall time its slots spent computing chunks (what the
+    # chunking and scheduling control; on an idle machine cores busy ~ slots x this)
+    try:
+        import numpy as np
+        import zarr
+        secs = np.asarray(zarr.open_group(str(workdir / "cores.zarr"), mode="r")["chunks/seconds"][...])
+        slots = r["summary"].get("workers") or n
+        r["slots"] = slots
+        r["slot_utilisation"] = float(np.nansum(secs)) / (r["summary"]["wall_s"] * slots)
+    except Exception:
+        r["slot_utilisation"] = None
+    r["burner"] = burner(n)
     r["cores"] = n
     r["chunks"] = r["summary"].get("n_chunks")
     r["chunk_shape"] = r["summary"].get("chunk_shape")
@@ -124,6 +153,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"CPU {c['model']}, {c['cores']} cores, SIMD {' '.join(c['simd']) or 'none'}")
     print(f"in-process sweep {args.grid}: {r['chunks']} chunks of {r['chunk_shape']}, wall {r['wall_s']:.1f} s, "
           f"CPU {r['cpu_s']:.1f} s -> {r['cores_busy']:.2f} cores busy ({r['sims_per_s']:.0f} sim/s); {r['note']}")
+    if r.get("slot_utilisation") is not None:
+        print(f"  slots computing chunks {100 * r['slot_utilisation']:.1f} % of the sweep's wall time "
+              f"({r['slots']} slots: {r['slots'] * r['slot_utilisation']:.2f} cores on an idle machine)")
+    b = r["burner"]
+    print(f"  a perfectly parallel {b['processes']}-process CPU burner right after got {b['cores_busy']:.2f} cores "
+          f"(the most this load leaves): the sweep reached {r['cores_busy'] / b['cores_busy']:.2f} of it")
     if "dask_local_cluster" in res:
         dc = res["dask_local_cluster"]
         for w in (1, 2):

@@ -21,7 +21,7 @@ def test_default_chunk_follows_cores_and_grid():
     for slots in (1, 2, 4, 16):
         c = default_chunk(p5, g4, slots)
         assert c % 64 == 0 and g4.size // c >= CHUNKS_PER_SLOT * slots or c == 64
-    assert default_chunk(p5, g4, 2) == 576                          # before: 2496 (4 chunks for 2 cores)
+    assert default_chunk(p5, g4, 2) == 256                          # before: 2496 (4 chunks for 2 cores)
     g6 = parse_grid("kp=0:1000:1,ki=0:1000:1,kd=1")                 # 10^6: bounded by the work per chunk
     assert default_chunk(p5, g6, 2) == int(TARGET_CHUNK_WORK // 50_000) // 64 * 64
     assert default_chunk(p5, parse_grid("kp=0:100:10,kd=1"), 2) == 11  # tiny grid: one chunk

@@ -175,7 +175,7 @@ def evaluate_chunk_timed(config: Mapping[str, Any], chunk_spec: Mapping[str, Any
 #: Chunks per slot (core in-process, worker process on Dask) the default chunking aims for at least:
 #: chunks are handed out as slots free up, so a slot that drew cheap chunks (early-stopped,
 #: diverged instances) takes more, and the last chunks leave little idle time at the end.
-CHUNKS_PER_SLOT = 8
+CHUNKS_PER_SLOT = 16
 
 
 def default_chunk(params: ParameterSet, grid: Grid, workers: int | None = None) -> int:
@@ -451,6 +451,8 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
     bar.set_postfix_str(f"chunks {before}/{n_chunks}")
     finished = before
     compute_s = 0.0
+    if todo and not (settings.scheduler or settings.cluster):
+        _warm_kernel(config)
     t0 = time.perf_counter()
     run_id = st.begin_run(mode="dask" if (settings.scheduler or settings.cluster) else "in-process")
 
@@ -482,6 +484,18 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
                         repaired=[list(k) for k in repaired])
 
 
+def _warm_kernel(config: Mapping[str, Any]) -> None:
+    """Load (or compile) the kernel of this sweep once, before chunks start on every core at once."""
+    if config.get("backend") not in (None, "numba"):
+        return
+    try:
+        from ..sim import simulate_batch
+        p = params_from_config(config)
+        simulate_batch(p.replace({"scenario.duration_s": 50 * float(p["simulation.dt_s"])}), n=64, threads=1)
+    except Exception:   # the chunks themselves report whatever is wrong
+        pass
+
+
 def _run_local(config, grid: Grid, todo, threads: int | None, commit) -> int:
     """Compute chunks in this process on ``threads`` slots (default: every core).
 
@@ -500,13 +514,6 @@ def _run_local(config, grid: Grid, todo, threads: int | None, commit) -> int:
         return slots
     from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
     one = dict(config, threads=1)
-    if config.get("backend") in (None, "numba"):   # load (or compile) the kernel once, not in every slot at once
-        try:
-            from ..sim import simulate_batch
-            p = params_from_config(config)
-            simulate_batch(p.replace({"scenario.duration_s": 50 * float(p["simulation.dt_s"])}), n=64, threads=1)
-        except Exception:   # the chunks themselves report whatever is wrong
-            pass
     pending = list(todo)[::-1]
     ex = ThreadPoolExecutor(max_workers=slots, thread_name_prefix="pamtune-sweep")
     running: dict[Any, tuple] = {}
