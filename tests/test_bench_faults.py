@@ -125,7 +125,7 @@ def test_busy_answered_with_a_reply_when_every_connection_is_handling(tmp_path):
                     r = pr.recv_frame(b)
                 assert r["type"] == "error" and r["body"]["code"] == "busy"
             assert pr.recv_frame(a)["type"] == "reply"  # the request in progress was answered
-        assert srv.counters["rejected"]["busy"] == 1
+        wait_for(lambda: srv.counters["rejected"].get("busy") == 1, 20)  # counted once the lock is free
     finally:
         srv.stop()
 
