@@ -35,12 +35,11 @@ def test_fit_static_underdetermined_and_unphysical(tmp_path):
     assert p.returncode == 3, p.stderr
     assert "underdetermined: 3 training rows for 7 free parameters" in p.stderr
     assert "Traceback" not in p.stderr
-    j = run("fit", "static", str(csv), "--model", "elastic", "--json")
+    out = tmp_path / "fit.toml"
+    j = run("fit", "static", str(csv), "--model", "elastic", "--json", "--out", str(out))
     d = json.loads(j.stdout)
     assert j.returncode == 3 and d["trusted"] is False and d["rank_deficient"] is True
     assert all(v is None for v in d["stderr"].values())  # NaN -> null: no fake 1e-17
-    out = tmp_path / "fit.toml"
-    assert run("fit", "static", str(csv), "--model", "elastic", "--out", str(out)).returncode == 3
     rec = tomllib.loads(out.read_text())["fit"]
     assert rec["trusted"] is False and any("underdetermined" in m for m in rec["problems"])
 
