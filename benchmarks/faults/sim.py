@@ -1,4 +1,4 @@
-"""Issue 10, the simulator (items 1-5), reproduced as a user would: public API calls, a copy of
+"""Issue 10, the simulator (items 1-5 and the kernel-compile part of 17), reproduced as a user would: public API calls, a copy of
 the installed package edited the way a contributor edits it, an independent ODE solution.
 
 Each check returns ``(ok, detail)``; ``benchmarks/fault_list.py`` runs them. Each takes a few
@@ -167,10 +167,45 @@ def check_default_accuracy_is_documented() -> tuple[bool, str]:
                f"({'in' if stated in docs else 'MISSING from'} docs/simulator.md, {'in' if stated in readme else 'MISSING from'} README)"
 
 
+def check_compile_notice() -> tuple[bool, str]:
+    """Item 17 (the kernel part): the first compile of a kernel says so on stderr, at once; a run
+    from the cache says nothing. The compile itself is not waited for: the process is ended as soon
+    as its notice appears (a fresh, empty numba cache folder makes it compile)."""
+    import select
+    import time
+
+    exe = str(Path(sys.executable).with_name("pamtune"))
+    args = [exe, "simulate", "thesis-table1", "--method", "rk4", "--duration", "0.01", "--json"]
+    warm = subprocess.run(args, capture_output=True, text=True, timeout=600)   # compiles if not cached yet
+    cached = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    if cached.returncode != 0 or "compiling" in cached.stderr:
+        return False, f"a run from the cache printed {cached.stderr.strip()!r} (exit {cached.returncode})"
+    tmp = tempfile.mkdtemp(prefix="pamtune-faults-numba-")
+    proc = subprocess.Popen(args, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
+                            env=dict(os.environ, NUMBA_CACHE_DIR=tmp))
+    t0, line = time.monotonic(), ""
+    try:
+        while time.monotonic() - t0 < 60:
+            ready, _, _ = select.select([proc.stderr], [], [], 1.0)
+            if ready:
+                line = proc.stderr.readline()
+                if "compiling" in line or not line:
+                    break
+    finally:
+        proc.kill()
+        proc.wait()
+        shutil.rmtree(tmp, ignore_errors=True)
+    waited = time.monotonic() - t0
+    ok = "compiling the simulator kernel for rk4" in line and "cached afterwards" in line
+    return ok, (f"notice after {waited:.1f} s: {line.strip()!r}; nothing printed from the cache"
+                if ok else f"no notice within {waited:.0f} s of a real compile (got {line.strip()!r}); {warm.returncode}")
+
+
 CHECKS = [
     ("1", "per-instance load/initial-pressure inputs count", check_per_instance_inputs),
     ("2", "stale compiled kernel after a spec.py edit", check_stale_kernel_cache),
     ("3", "recorded pressure/tension at their time stamps", check_recorded_signals_in_step),
     ("4", "PWM start phase explicit and documented", check_pwm_start_phase),
     ("5", "default 5 s objective accuracy as documented", check_default_accuracy_is_documented),
+    ("17", "first kernel compile announced on stderr, cache loads silent", check_compile_notice),
 ]
