@@ -63,7 +63,8 @@ def output_kind(action: argparse.Action) -> str | None:
 
     An explicit ``output_kind`` attribute (:func:`add_output_argument`) wins; otherwise an option
     whose ``dest`` is in :data:`OUTPUT_DESTS` and that takes a value is an output: a folder when
-    its ``dest`` ends in ``_dir`` or its help speaks of a directory, folder or store, else a file.
+    its ``dest`` ends in ``_dir`` or its help speaks of a directory or folder, else a file
+    (declare the kind with :func:`add_output_argument` where the help says neither).
     """
     kind = getattr(action, "output_kind", None)
     if kind:
@@ -71,7 +72,7 @@ def output_kind(action: argparse.Action) -> str | None:
     if action.dest not in OUTPUT_DESTS or action.nargs == 0 or isinstance(action.default, bool):
         return None
     text = (action.help or "").lower()
-    if action.dest.endswith("_dir") or any(w in text for w in ("director", "folder", "store")):
+    if action.dest.endswith("_dir") or any(w in text for w in ("director", "folder")):
         return "dir"
     return "file"
 
