@@ -104,3 +104,13 @@ def test_filter_tames_derivative_noise():
                          seeds=np.array([3, 3], dtype=np.uint64))
     u = res.signal("u")[:, 1000:]
     assert np.std(u[1]) < 0.1 * np.std(u[0])
+
+
+def test_bench_pid_takes_the_filter_and_weight_from_the_parameter_set():
+    """The bench server's PID runs with the configured filter and weighting, as the simulator does."""
+    from pamtune.bench.drivers import VirtualDriver
+    from pamtune.bench.server import BenchServer
+    p = pamtune.load_params("thesis-table1", {"controller.derivative_filter_s": 4e-3, "controller.setpoint_weight": 0.7})
+    srv = BenchServer(p, VirtualDriver(p), host=None, state_dir=None)
+    pid = srv._make_pid({"kp": 1.0, "ki": 0.0, "kd": 0.5})
+    assert (pid.tf, pid.b, pid.kd) == (4e-3, 0.7, 0.5)

@@ -926,7 +926,9 @@ class BenchServer:
     def _make_pid(self, g: Mapping[str, float]) -> PID:
         p = self.params
         return PID(g["kp"], g["ki"], g["kd"], u_lim=self.limits.duty_max, anti_windup=p["controller.anti_windup"],
-                   derivative=p["controller.derivative"], correction=p["controller.correction"])
+                   derivative=p["controller.derivative"], correction=p["controller.correction"],
+                   derivative_filter_s=p["controller.derivative_filter_s"],
+                   setpoint_weight=p["controller.setpoint_weight"])
 
     def _abort(self, now: float, reason: str, status: str | None = None, detail: str | None = None) -> None:
         ex = self.current
