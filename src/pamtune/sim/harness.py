@@ -63,6 +63,8 @@ _FASTMATH = {"contract", "arcp", "nsz", "afn", "reassoc"}
 #: Bytes of the L1 data cache the rows touched per step may use (of 32 KiB).
 L1_BUDGET = 24 * 1024
 WIDTHS = (8, 16, 32, 64)
+#: Metrics whose update is "a new value or the one already there" (two banks, see _Gen.metrics_loop).
+KEPT = ["status", "tend", "t10", "t90", "t98", "os", "peak", "tpeak", "tset", "tlast", "pmax", "iae", "itae", "ise"]
 _METRIC_ROWS = ["u", "integ", "dprev", "eprev", "yprev", "ymeas", "iae", "itae", "ise", "t98", "t10", "t90", "tlast",
                 "tset", "os", "peak", "tpeak", "pmax", "status", "active", "tend", "y0", "step", "dir", "dirstep", "iquant"]
 
@@ -184,6 +186,8 @@ class _Gen:
             rows["s:" + s] = len(rows)
         for j in range(len(plant.command_delays)):
             rows[f"s:ud{j}"] = len(rows)
+        for s in KEPT:   # the second bank of the kept metrics (see metrics_loop)
+            rows["k:" + s] = len(rows)
         self.rows = rows
         self.lines: list[str] = []
 
@@ -265,7 +269,7 @@ class _Gen:
         e("Rng[i] = seeds[src]", 3)
         e(f"if W[{H['noise']}, i] > 0.0:", 3)
         e("any_noise = True", 4)
-        e("k_rec = 0; pos = 0; cpos = 0", 2)
+        e("k_rec = 0; pos = 0; cpos = 0; cur = 0", 2)
         e("for step in range(n_steps):", 2)
         e("t = step * dt", 3)
         # ---- controller
@@ -339,62 +343,16 @@ class _Gen:
             e(f"W[{R('i:' + s)}, i] = in_{s}", 4)
         if p.peak is not None:
             e(f"W[{R('o:' + p.peak[0])}, i] = o_{p.peak[0]}", 4)
-        # ---- health + metrics
+        # ---- health + metrics, in two copies: even steps read bank 0 of the "kept" metrics and
+        # write bank 1, odd steps the reverse. A store of "this value or the one already there" is
+        # turned by LLVM into a masked store (vmaskmovpd), which AMD CPUs execute slowly (the
+        # metrics loop then cost as much as the plant); with two banks every store is plain.
         e("t_new = t + dt", 3)
-        e("for i in range(WIDTH):", 3)
-        e(f"active = W[{R('s:active')}, i] > 0.5", 4)
-        fin = " & ".join(f"(abs(W[{R('x:' + s)}, i]) < math.inf)" for s in p.states) or "True"
-        e(f"finite = {fin}", 4)
-        if p.valid is not None:
-            e(f"inside = valid({self.bind('valid', env)})", 4)
-        else:
-            e("inside = True", 4)
-        e("ok = active & finite & inside", 4)
-        e(f"status = W[{R('s:status')}, i]", 4)
-        e("status = 3.0 if (active & (not finite)) else status", 4)
-        e("status = 4.0 if (active & finite & (not inside)) else status", 4)
-        e(f"tend = W[{R('s:tend')}, i]", 4)
-        e(f"W[{R('s:tend')}, i] = t_new if ok else tend", 4)
-        e(f"y0 = W[{R('s:y0')}, i]; spf = W[{H['sp']}, i]; tst = W[{H['tstep']}, i]", 4)
-        e("sp = spf if t >= tst else y0", 4)
-        e(f"y = measure({self.bind('measure', env)})", 4)
-        e("err = sp - y", 4)
-        e("aerr = abs(err)", 4)
-        e(f"iae0 = W[{R('s:iae')}, i]; itae0 = W[{R('s:itae')}, i]; ise0 = W[{R('s:ise')}, i]", 4)
-        e("iae = iae0 + aerr * dt", 4)
-        e("itae = itae0 + t_new * aerr * dt", 4)
-        e("ise = ise0 + err * err * dt", 4)
-        e(f"W[{R('s:iae')}, i] = iae if ok else iae0", 4)
-        e(f"W[{R('s:itae')}, i] = itae if ok else itae0", 4)
-        e(f"W[{R('s:ise')}, i] = ise if ok else ise0", 4)
-        if p.peak is not None:
-            e(f"pk = W[{R('o:' + p.peak[0])}, i]; pm = W[{R('s:pmax')}, i]", 4)
-            e(f"W[{R('s:pmax')}, i] = pk if (ok & (pk > pm)) else pm", 4)
-        e("stepped = ok & (t_new >= tst)", 4)
-        e("tr = t_new - tst", 4)
-        e(f"direction = W[{R('s:dir')}, i]; stp = W[{R('s:step')}, i]", 4)
-        e(f"prog = (y - y0) * W[{R('s:dirstep')}, i]", 4)
-        for m, lev in (("t10", 0.1), ("t90", 0.9), ("t98", 0.98)):
-            e(f"tm = W[{R('s:' + m)}, i]", 4)
-            e(f"W[{R('s:' + m)}, i] = tr if (stepped & (prog >= {lev}) & (tm < 0.0)) else tm", 4)
-        e("over = direction * (y - spf)", 4)
-        e(f"osv = W[{R('s:os')}, i]", 4)
-        e(f"W[{R('s:os')}, i] = over if (stepped & (over > osv)) else osv", 4)
-        e(f"peak = W[{R('s:peak')}, i]; tpk = W[{R('s:tpeak')}, i]", 4)
-        e("higher = stepped & (direction * (y - peak) > 0.0)", 4)
-        e(f"W[{R('s:peak')}, i] = y if higher else peak", 4)
-        e(f"W[{R('s:tpeak')}, i] = tr if higher else tpk", 4)
-        e(f"tsv = W[{R('s:tset')}, i]", 4)
-        e(f"W[{R('s:tset')}, i] = tr if (stepped & (abs(y - spf) > 0.02 * stp)) else tsv", 4)
-        e("crossed = stepped & (over > 0.0)", 4)
-        e(f"tl = W[{R('s:tlast')}, i]", 4)
-        e(f"W[{R('s:tlast')}, i] = tr if crossed else tl", 4)
-        e("status = 1.0 if (crossed & stop_cross) else status", 4)
-        e("val = iae if cap_metric == 0 else (itae if cap_metric == 1 else ise)", 4)
-        e(f"capv = W[{R('p:cap')}, i]", 4)
-        e("status = 2.0 if (ok & (cap_metric >= 0) & (val > capv)) else status", 4)
-        e(f"W[{R('s:status')}, i] = status", 4)
-        e(f"W[{R('s:active')}, i] = 1.0 if (ok & (status == 0.0)) else 0.0", 4)
+        e("if step % 2 == 0:", 3)
+        self.metrics_loop(env, H, 0, 4)
+        e("else:", 3)
+        self.metrics_loop(env, H, 1, 4)
+        e("cur = 1 - cur", 3)
         # ---- recording
         e("if n_rec > 0 and step % rec_every == 0 and k_rec < n_rec:", 3)
         e("for i in range(nl):", 4)
@@ -417,6 +375,10 @@ class _Gen:
         e(f"alive += W[{R('s:active')}, i]", 5)
         e("if alive == 0.0:", 4)
         e("break", 5)
+        e("if cur == 1:   # the latest kept metrics are in bank 1", 2)
+        e("for i in range(WIDTH):", 3)
+        for m in KEPT:
+            e(f"W[{self.r('s:' + m)}, i] = W[{self.r('k:' + m)}, i]", 4)
         e("for k in range(k_rec, n_rec):", 2)
         e("for i in range(nl):", 3)
         e("for j in range(rec.shape[2]):", 4)
@@ -444,6 +406,73 @@ class _Gen:
         e(f"out[o, {O['y0']}] = W[{R('s:y0')}, i]", 3)
         e(f"out[o, {O['max_pressure_pa']}] = W[{R('s:pmax')}, i]", 3)
         return "\n".join(self.lines) + "\n"
+
+    def metrics_loop(self, env, H, src: int, ind: int) -> None:
+        """One copy of the health + metrics lane loop, reading bank ``src`` of the kept metrics and
+        writing bank ``1 - src`` (see :meth:`source`)."""
+        e = self.emit
+        R = self.r
+        p = self.plant
+        dst = 1 - src
+        b = ind - 3
+
+        def K(name: str, bank: int) -> int:
+            return self.r(("s:" if bank == 0 else "k:") + name)
+
+        e("for i in range(WIDTH):", b + 3)
+        e(f"active = W[{R('s:active')}, i] > 0.5", b + 4)
+        fin = " & ".join(f"(abs(W[{R('x:' + s)}, i]) < math.inf)" for s in p.states) or "True"
+        e(f"finite = {fin}", b + 4)
+        if p.valid is not None:
+            e(f"inside = valid({self.bind('valid', env)})", b + 4)
+        else:
+            e("inside = True", b + 4)
+        e("ok = active & finite & inside", b + 4)
+        e(f"status = W[{K('status', src)}, i]", b + 4)
+        e("status = 3.0 if (active & (not finite)) else status", b + 4)
+        e("status = 4.0 if (active & finite & (not inside)) else status", b + 4)
+        e(f"tend = W[{K('tend', src)}, i]", b + 4)
+        e(f"W[{K('tend', dst)}, i] = t_new if ok else tend", b + 4)
+        e(f"y0 = W[{R('s:y0')}, i]; spf = W[{H['sp']}, i]; tst = W[{H['tstep']}, i]", b + 4)
+        e("sp = spf if t >= tst else y0", b + 4)
+        e(f"y = measure({self.bind('measure', env)})", b + 4)
+        e("err = sp - y", b + 4)
+        e("aerr = abs(err)", b + 4)
+        e(f"iae0 = W[{K('iae', src)}, i]; itae0 = W[{K('itae', src)}, i]; ise0 = W[{K('ise', src)}, i]", b + 4)
+        e("iae = iae0 + aerr * dt", b + 4)
+        e("itae = itae0 + t_new * aerr * dt", b + 4)
+        e("ise = ise0 + err * err * dt", b + 4)
+        e(f"W[{K('iae', dst)}, i] = iae if ok else iae0", b + 4)
+        e(f"W[{K('itae', dst)}, i] = itae if ok else itae0", b + 4)
+        e(f"W[{K('ise', dst)}, i] = ise if ok else ise0", b + 4)
+        if p.peak is not None:
+            e(f"pk = W[{R('o:' + p.peak[0])}, i]; pm = W[{K('pmax', src)}, i]", b + 4)
+            e(f"W[{K('pmax', dst)}, i] = pk if (ok & (pk > pm)) else pm", b + 4)
+        e("stepped = ok & (t_new >= tst)", b + 4)
+        e("tr = t_new - tst", b + 4)
+        e(f"direction = W[{R('s:dir')}, i]; stp = W[{R('s:step')}, i]", b + 4)
+        e(f"prog = (y - y0) * W[{R('s:dirstep')}, i]", b + 4)
+        for m, lev in (("t10", 0.1), ("t90", 0.9), ("t98", 0.98)):
+            e(f"tm = W[{K(m, src)}, i]", b + 4)
+            e(f"W[{K(m, dst)}, i] = tr if (stepped & (prog >= {lev}) & (tm < 0.0)) else tm", b + 4)
+        e("over = direction * (y - spf)", b + 4)
+        e(f"osv = W[{K('os', src)}, i]", b + 4)
+        e(f"W[{K('os', dst)}, i] = over if (stepped & (over > osv)) else osv", b + 4)
+        e(f"peak = W[{K('peak', src)}, i]; tpk = W[{K('tpeak', src)}, i]", b + 4)
+        e("higher = stepped & (direction * (y - peak) > 0.0)", b + 4)
+        e(f"W[{K('peak', dst)}, i] = y if higher else peak", b + 4)
+        e(f"W[{K('tpeak', dst)}, i] = tr if higher else tpk", b + 4)
+        e(f"tsv = W[{K('tset', src)}, i]", b + 4)
+        e(f"W[{K('tset', dst)}, i] = tr if (stepped & (abs(y - spf) > 0.02 * stp)) else tsv", b + 4)
+        e("crossed = stepped & (over > 0.0)", b + 4)
+        e(f"tl = W[{K('tlast', src)}, i]", b + 4)
+        e(f"W[{K('tlast', dst)}, i] = tr if crossed else tl", b + 4)
+        e("status = 1.0 if (crossed & stop_cross) else status", b + 4)
+        e("val = iae if cap_metric == 0 else (itae if cap_metric == 1 else ise)", b + 4)
+        e(f"capv = W[{R('p:cap')}, i]", b + 4)
+        e("status = 2.0 if (ok & (cap_metric >= 0) & (val > capv)) else status", b + 4)
+        e(f"W[{K('status', dst)}, i] = status", b + 4)
+        e(f"W[{R('s:active')}, i] = 1.0 if (ok & (status == 0.0)) else 0.0", b + 4)
 
     def controller_loop(self, first: bool, plain: bool, env, H, nd: int, ind: int) -> None:
         """One copy of the controller lane loop (``first`` and ``plain`` are compile-time)."""
