@@ -186,7 +186,7 @@ class _Gen:
             rows["s:" + s] = len(rows)
         for j in range(len(plant.command_delays)):
             rows[f"s:ud{j}"] = len(rows)
-        for s in KEPT:   # the second bank of the kept metrics (see metrics_loop)
+        for s in KEPT + ["integ"]:   # the second bank of the kept metrics (see metrics_loop), integral
             rows["k:" + s] = len(rows)
         self.rows = rows
         self.lines: list[str] = []
@@ -269,7 +269,7 @@ class _Gen:
         e("Rng[i] = seeds[src]", 3)
         e(f"if W[{H['noise']}, i] > 0.0:", 3)
         e("any_noise = True", 4)
-        e("k_rec = 0; pos = 0; cpos = 0; cur = 0", 2)
+        e("k_rec = 0; pos = 0; cpos = 0; cur = 0; cb = 0", 2)
         e("for step in range(n_steps):", 2)
         e("t = step * dt", 3)
         # ---- controller
@@ -282,10 +282,18 @@ class _Gen:
         e("old = 0", 5)
         # four copies of the lane loop, so that no per-lane branch remains in any of them: the first
         # sample (no derivative history) or not, and a plain sensor (no dead time, no noise) or not
+        # the integral lives in two banks alternating by controller sample (as the kept metrics, see
+        # metrics_loop: the anti-windup's "new integral or the old one" would be a masked store)
         e("plain = (nbuf == 1) and not any_noise", 4)
-        for k, (first, plain) in enumerate(((True, True), (True, False), (False, True), (False, False))):
-            e(("if" if k == 0 else "elif") + f" (step == 0) == {first} and plain == {plain}:", 4)
-            self.controller_loop(first, plain, env, H, nd, 5)
+        k = 0
+        for ib in (0, 1):
+            for first, plain in ((True, True), (True, False), (False, True), (False, False)):
+                if first and ib == 1:
+                    continue   # the first sample reads bank 0
+                e(("if" if k == 0 else "elif") + f" (step == 0) == {first} and plain == {plain} and cb == {ib}:", 4)
+                self.controller_loop(first, plain, env, H, nd, 5, ib)
+                k += 1
+        e("cb = 1 - cb", 4)
         e("pos = old", 4)
         e("cpos = cpos + 1 if cpos + 1 < ncbuf else 0", 4)
         # ---- actuation + plant
@@ -474,10 +482,13 @@ class _Gen:
         e(f"W[{K('status', dst)}, i] = status", b + 4)
         e(f"W[{R('s:active')}, i] = 1.0 if (ok & (status == 0.0)) else 0.0", b + 4)
 
-    def controller_loop(self, first: bool, plain: bool, env, H, nd: int, ind: int) -> None:
-        """One copy of the controller lane loop (``first`` and ``plain`` are compile-time)."""
+    def controller_loop(self, first: bool, plain: bool, env, H, nd: int, ind: int, ib: int = 0) -> None:
+        """One copy of the controller lane loop (``first``, ``plain`` and the integral's bank ``ib``
+        are compile-time)."""
         e = self.emit
         R = self.r
+        IR = R("s:integ" if ib == 0 else "k:integ")
+        IW = R("k:integ" if ib == 0 else "s:integ")
         b = ind - 4
         e("for i in range(WIDTH):", b + 4)
         e(f"y0 = W[{R('s:y0')}, i]", b + 5)
@@ -493,11 +504,11 @@ class _Gen:
         e("y = yq if quant > 0.0 else y", b + 5)
         e("e = sp - y", b + 5)
         e(f"ep = W[{H['b']}, i] * sp - y", b + 5)   # set-point weighting (b = 1: ep = e)
-        e(f"u, integ, dnew = pid_update(e, ep, y, W[{R('s:eprev')}, i], W[{R('s:yprev')}, i], W[{R('s:integ')}, i], "
+        e(f"u, integ, dnew = pid_update(e, ep, y, W[{R('s:eprev')}, i], W[{R('s:yprev')}, i], W[{IR}, i], "
           f"W[{R('s:dprev')}, i], Ts, W[{H['kp']}, i], W[{H['ki']}, i], W[{H['kd']}, i], W[{H['tf']}, i], "
           f"W[{H['ulim']}, i], {self.aw}, {self.dmeas}, {first}, {self.corr})", b + 5)
         e(f"W[{R('s:dprev')}, i] = dnew", b + 5)
-        e(f"W[{R('s:integ')}, i] = integ; W[{R('s:eprev')}, i] = e; W[{R('s:yprev')}, i] = y", b + 5)
+        e(f"W[{IW}, i] = integ; W[{R('s:eprev')}, i] = e; W[{R('s:yprev')}, i] = y", b + 5)
         e(f"W[{R('s:ymeas')}, i] = y; W[{R('s:u')}, i] = u", b + 5)
         if nd:
             e("cbuf[cpos, i] = u", b + 5)
