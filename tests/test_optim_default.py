@@ -196,3 +196,22 @@ def test_study_batch_is_at_most_one_cma_generation():
     assert st.batch == po.make("ncma", [(0, 1)] * 3, noisy=True).natural_batch == 2 * (4 + int(3 * np.log(3)))
     assert Study(Quad(), b, optimizer="ncma", budget=100, batch=64).batch == 64  # explicit wins
     assert Study(Quad(), b, optimizer="swoa", budget=100).batch == 64
+
+
+def test_smac_peer_protocol_and_incumbent_rule():
+    pytest.importorskip("smac")
+    kw = dict(bounds=[(0.0, 1.0), (0.0, 1.0)], seed=0, noisy=True, budget=20, n_initial_points=4)
+    opt = po.make("smac", **kw)
+    rng = np.random.default_rng(0)
+    Xs, ys = [], []
+    for _ in range(7):
+        X = opt.ask(1)
+        y = np.sum((X - 0.3) ** 2, axis=1) + 0.05 * rng.standard_normal(1)
+        opt.tell(X, y)
+        Xs.append(X)
+        ys.append(y)
+    assert opt.recommendation_rule == "smac-incumbent"
+    inc = opt._smac.intensifier.get_incumbent()
+    assert np.allclose(opt.recommend(), [inc["x0"], inc["x1"]])
+    again = po.make("smac", **kw)
+    assert again.replay(np.vstack(Xs), np.concatenate(ys)) is True, "seeded SMAC replays exactly"

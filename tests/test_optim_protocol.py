@@ -204,12 +204,14 @@ def test_foreign_points_go_to_archive():
 def test_noisy_default_is_not_raw_argmin(name):
     if name == "optuna-gp":
         pytest.importorskip("torch")
+    if name == "smac":
+        pytest.importorskip("smac")  # an optional peer ('pamtune[bo]')
     if name == "botorch":
         pytest.skip("botorch's in-sample GP-mean rule is tested in tests/test_optim_default.py "
                     "(a GP that learns a small noise level may pick the raw argmin legitimately)")
     opt = po.make(name, bounds=BOUNDS, seed=11, noisy=True, budget=60)
     assert opt.recommendation_rule != "argmin-observed"
-    steps = 7 if name == "skopt" else 30
+    steps = 7 if name in ("skopt", "smac") else 30
     X, y = run(opt, steps, 2, noise_seed=5, sd=0.3)
     assert not np.allclose(opt.recommend(), X[int(np.argmin(y))]), \
         "the noisy recommendation must not be the luckiest observation"

@@ -49,10 +49,11 @@ REGISTRY: dict[str, str] = {
     "ng-ngopt": "peers:NevergradNGOpt",
     "cma": "peers:PyCMA",
     "botorch": "peers:BoTorchBO",
+    "smac": "peers:SMAC3",
 }
 
 #: Names whose implementation wraps a peer library.
-PEERS = ("skopt", "optuna-tpe", "optuna-gp", "ng-tbpsa", "ng-ngopt", "cma", "botorch")
+PEERS = ("skopt", "optuna-tpe", "optuna-gp", "ng-tbpsa", "ng-ngopt", "cma", "botorch", "smac")
 
 
 def available(include_peers: bool = True) -> list[str]:

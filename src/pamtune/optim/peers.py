@@ -489,3 +489,83 @@ class BoTorchBO(Optimizer):
         finally:
             torch.set_num_threads(prev)
         return X.numpy()[int(np.argmax(m))]  # the model is of -y: max mean = min expected y
+
+
+class SMAC3(Optimizer):
+    """SMAC3's Bayesian optimisation (random-forest surrogate, ``HyperparameterOptimizationFacade``)
+    run through ``smac.ask``/``smac.tell``.
+
+    The scenario is non-deterministic under noise: SMAC's intensifier then re-evaluates promising
+    configurations (``max_config_calls`` times at most) and compares configurations on their
+    means.  Initial design: SMAC's Sobol design with ``n_initial_points`` points.  SMAC writes its
+    run history to a private temporary directory (removed with the optimiser).  Points told
+    without being asked go to the archive only.  Recommendation: ``smac-incumbent`` (SMAC's own
+    noise-aware rule: the incumbent, best mean over its evaluations) under noise,
+    ``argmin-observed`` otherwise.  Needs ``smac`` (``pip install smac``).
+    """
+
+    name = "smac"
+    OPTIONS = {
+        "n_initial_points": OptionSpec(None, lambda v: v is None or pos_int(v), "None or an integer >= 1",
+                                       "initial design size (None: max(5, 2d))"),
+        "max_config_calls": OptionSpec(3, pos_int, "an integer >= 1",
+                                       "evaluations of one configuration by the intensifier"),
+    }
+
+    def _setup(self) -> None:
+        _require("smac", self.name, " (pip install smac)")
+        import logging
+        import shutil
+        import tempfile
+        import weakref
+
+        from ConfigSpace import ConfigurationSpace, Float
+        from smac import HyperparameterOptimizationFacade as HPO
+        from smac import Scenario
+
+        logging.getLogger("smac").setLevel(logging.ERROR)
+        self._dir = tempfile.mkdtemp(prefix="pamtune-smac-")
+        weakref.finalize(self, shutil.rmtree, self._dir, True)
+        cs = ConfigurationSpace(seed=self.seed or 0)
+        cs.add([Float(f"x{i}", (0.0, 1.0)) for i in range(self.dim)])
+        n_trials = max(10 * (self.budget or 1000), 100)  # ask keeps working after the budget
+        sc = Scenario(cs, deterministic=not self.noisy, n_trials=n_trials, seed=self.seed or 0,
+                      output_directory=self._dir)
+        n0 = self.options["n_initial_points"] or max(5, 2 * self.dim)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self._smac = HPO(sc, lambda config, seed=0: 0.0, overwrite=True, logging_level=40,
+                             initial_design=HPO.get_initial_design(sc, n_configs=int(n0)),
+                             intensifier=HPO.get_intensifier(
+                                 sc, max_config_calls=int(self.options["max_config_calls"])))
+        from smac.runhistory.dataclasses import TrialValue
+
+        self._TrialValue = TrialValue
+        self.recommendation_rule = "smac-incumbent" if self.noisy else "argmin-observed"
+
+    def _ask(self, n: int) -> tuple[np.ndarray, list[Any]]:
+        pts, tags = [], []
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for _ in range(n):
+                info = self._smac.ask()
+                pts.append([float(info.config[f"x{i}"]) for i in range(self.dim)])
+                tags.append(info)
+        return np.asarray(pts, dtype=float), tags
+
+    def _tell(self, U: np.ndarray, y: np.ndarray, tags: list[Any]) -> None:
+        yf = _finite_last(self, len(y))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for v, info in zip(yf, tags):
+                if info is not None:
+                    self._smac.tell(info, self._TrialValue(cost=float(v)))
+
+    def _recommend_unit(self) -> np.ndarray:
+        U, y = self.archive
+        if not self.noisy:
+            return U[int(np.argmin(y))]
+        inc = self._smac.intensifier.get_incumbent()
+        if inc is None:
+            return best_mean(U, y)
+        return np.clip(np.array([float(inc[f"x{i}"]) for i in range(self.dim)]), 0.0, 1.0)
