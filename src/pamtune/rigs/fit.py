@@ -154,7 +154,8 @@ class RigFit:
                 "stderr": self.stderr, "verdicts": self.verdicts,
                 "signals": {k: {kk: vv for kk, vv in v.items() if isinstance(vv, (int, float, str))}
                             for k, v in self.signals.items()},
-                "correlations": {k: v for k, v in self.correlations.items()}, "notes": self.notes}
+                "correlations": {k: v for k, v in self.correlations.items()}, "notes": self.notes,
+                "trusted": not self.problems(), "problems": self.problems()}
 
     def write_toml(self, path: str) -> str:
         """Write the fitted rig (estimates in place, a ``[fitted]`` table)."""
