@@ -238,11 +238,12 @@ def print_harness(h: dict) -> None:
     cpu = h["cpu"]
     print(f"## plant harness\n\nCPU: {cpu['model']}; SIMD: {' '.join(cpu['simd'])}\n")
     print("| plant | set | states | width x rows | first call [s] | M inst-steps per CPU-s (1 thread) | "
-          "packed ymm / zmm / scalar arithmetic, vdivpd, vsqrtpd |")
+          "packed ymm / zmm / scalar arithmetic, vdivpd, vsqrtpd, vmaskmovpd |")
     print("|---|---|---|---|---|---|---|")
     for r in h["plants"]:
         a = r.get("asm")
-        asm = f"{a['packed_ymm']} / {a['packed_zmm']} / {a['scalar']}, {a['vdivpd']}, {a['vsqrtpd']}" if a else "-"
+        asm = (f"{a['packed_ymm']} / {a['packed_zmm']} / {a['scalar']}, {a['vdivpd']}, {a['vsqrtpd']}, "
+               f"{a['vmaskmov']}") if a else "-"
         print(f"| {r['plant']} | {r['set']} | {r['states']} | {r['width']} x {r['rows']} | {r['first_call_s']:.2f} | "
               f"{r['Msteps_per_cpu_s']:.1f} | {asm} |")
     t1 = h["plants"][0]["Msteps_per_cpu_s"]

@@ -95,6 +95,8 @@ def test_main_loop_vectorises_on_avx2():
     # packed double arithmetic on 256/512-bit registers: the lane loops run 4 (8) lanes per instruction
     assert rep["packed_ymm"] + rep["packed_zmm"] >= 150, rep
     assert rep["vdivpd"] + rep["vsqrtpd"] >= 5, rep   # the plant loop's divisions and square roots are packed
+    # no "new value or the old one" store became a masked store (vmaskmovpd: slow on AMD CPUs)
+    assert rep["vmaskmov"] == 0, rep
 
 
 def test_regulator_dead_time_and_lag_follow_the_closed_form():

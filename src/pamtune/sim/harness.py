@@ -784,4 +784,5 @@ def vector_report(c: Compiled) -> dict[str, int]:
     scalar = len(re.findall(rf"\bv{ops}sd\s", asm))
     return {"packed_ymm": packed_y, "packed_zmm": packed_z, "scalar": scalar,
             "vdivpd": len(re.findall(r"\bvdivpd\s+[^\n]*%[yz]mm", asm)),
-            "vsqrtpd": len(re.findall(r"\bvsqrtpd\s+[^\n]*%[yz]mm", asm))}
+            "vsqrtpd": len(re.findall(r"\bvsqrtpd\s+[^\n]*%[yz]mm", asm)),
+            "vmaskmov": len(re.findall(r"\bvmaskmovpd\b|\bvpmaskmovq\b", asm))}
