@@ -86,8 +86,8 @@ def burner(n: int, cpu_s: float = 5.0) -> dict:
 
 def in_process(grid: str, duration: float | None, workdir: Path) -> dict:
     extra = [] if duration is None else ["--duration", str(duration)]
-    # warm the kernel cache (a compile would count as single-core time)
-    _child_run(["sweep", "thesis-table1", "--grid", "kp=0:10:10,kd=1", "--out", str(workdir / "warm.zarr"),
+    # warm the kernel cache for both block widths (a compile would count as single-core time)
+    _child_run(["sweep", "thesis-table1", "--grid", "kp=0:1270:10,kd=1", "--out", str(workdir / "warm.zarr"),
                 "--json", *extra])
     r = _child_run(["sweep", "thesis-table1", "--grid", grid, "--objective", "iae", "--out",
                     str(workdir / "cores.zarr"), "--json", *extra])

@@ -7,7 +7,7 @@ import pytest
 
 import pamtune
 from pamtune.sweep import SweepSettings, default_chunk, open_map, parse_grid, run_sweep
-from pamtune.sweep.core import CHUNKS_PER_SLOT, TARGET_CHUNK_WORK
+from pamtune.sweep.core import TARGET_CHUNK_WORK
 
 
 @pytest.fixture(scope="module")
@@ -15,15 +15,24 @@ def p():
     return pamtune.load_params("thesis-table1").replace({"scenario.duration_s": 0.3})
 
 
+def _padding(grid, c):
+    from pamtune.sweep.core import _padded
+    return sum(_padded(int(np.prod([s.stop - s.start for s in sl]))) for _, sl in grid.chunks(grid.chunk_shape(c)))
+
+
 def test_default_chunk_follows_cores_and_grid():
     p5 = pamtune.load_params("thesis-table1")                      # 5 s at 1e-4 s: 50 000 steps
     g4 = parse_grid("kp=0:990:10,ki=0:990:10,kd=1")                # 10^4 points
     for slots in (1, 2, 4, 16):
         c = default_chunk(p5, g4, slots)
-        assert c % 64 == 0 and g4.size // c >= CHUNKS_PER_SLOT * slots or c == 64
-    assert default_chunk(p5, g4, 2) == 256                          # before: 2496 (4 chunks for 2 cores)
+        n_chunks = int(np.prod(g4.chunk_grid(g4.chunk_shape(c))))
+        assert n_chunks >= 4 * slots and c * 50_000 <= TARGET_CHUNK_WORK
+        assert _padding(g4, c) <= 1.05 * g4.size                  # whole 64-lane blocks: little padding
+    # before: one fixed size, 2496 points (4 chunks: 2 cores idle half the tail); 200-point chunks
+    # would run 256 lanes each (28 % padding)
+    assert g4.chunk_shape(default_chunk(p5, g4, 2)) == (7, 100)
     g6 = parse_grid("kp=0:1000:1,ki=0:1000:1,kd=1")                 # 10^6: bounded by the work per chunk
-    assert default_chunk(p5, g6, 2) == int(TARGET_CHUNK_WORK // 50_000) // 64 * 64
+    assert default_chunk(p5, g6, 2) * 50_000 <= TARGET_CHUNK_WORK
     assert default_chunk(p5, parse_grid("kp=0:100:10,kd=1"), 2) == 11  # tiny grid: one chunk
 
 

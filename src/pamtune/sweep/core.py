@@ -172,18 +172,49 @@ def evaluate_chunk_timed(config: Mapping[str, Any], chunk_spec: Mapping[str, Any
                  "finished": time.time()}
 
 
-#: Chunks per slot (core in-process, worker process on Dask) the default chunking aims for at least:
-#: chunks are handed out as slots free up, so a slot that drew cheap chunks (early-stopped,
-#: diverged instances) takes more, and the last chunks leave little idle time at the end.
-CHUNKS_PER_SLOT = 16
+#: Time per chunk that is not simulation (packing, objective, store write, scheduling) [s]; the
+#: chunking weighs it against the tail of idle slots at the end of a sweep.
+CHUNK_OVERHEAD_S = 0.02
+#: Instance-steps per second of one core used to convert :data:`CHUNK_OVERHEAD_S` into lanes.
+_STEPS_PER_S = 2.0e7
+
+
+def _padded(n: int) -> int:
+    """Lanes the kernel runs for a single-threaded batch of ``n`` instances (whole blocks of 64, or
+    of 8 below 64: see :func:`pamtune.sim.backends.run_numba`)."""
+    w = 64 if n >= 64 else 8
+    return -(-n // w) * w
+
+
+def _chunking_cost(grid: Grid, chunk: int, slots: int, n_steps: int) -> tuple[float, int]:
+    """Estimated wall time of a sweep chunked at ``chunk`` points, in lanes of one slot: lanes run
+    (with the padding of each chunk's last block) / slots, plus the tail (about half a chunk idle
+    per slot at the end) and the per-chunk overhead. Returns (cost, number of chunks)."""
+    import itertools
+    cs = grid.chunk_shape(chunk)
+    per_axis = []
+    for n, c in zip(grid.shape, cs):
+        full, rest = divmod(n, c)
+        per_axis.append([(c, full)] + ([(rest, 1)] if rest else []))
+    lanes, n_chunks = 0, 0
+    for combo in itertools.product(*per_axis):
+        size = int(np.prod([c for c, _ in combo]))
+        count = int(np.prod([k for _, k in combo]))
+        lanes += count * _padded(size)
+        n_chunks += count
+    overhead_lanes = CHUNK_OVERHEAD_S * _STEPS_PER_S / max(1, n_steps)
+    cost = lanes / slots * (1.0 + 0.5 * slots / n_chunks) + n_chunks * overhead_lanes / slots
+    return cost, n_chunks
 
 
 def default_chunk(params: ParameterSet, grid: Grid, workers: int | None = None) -> int:
-    """Grid points per chunk, from the grid size and the number of slots that compute chunks.
+    """Grid points per chunk, from the grid's shape and the number of slots that compute chunks.
 
-    At most about :data:`TARGET_CHUNK_WORK` instance-steps (what one would mind losing to a
-    kill), at least :data:`CHUNKS_PER_SLOT` chunks per slot when the grid allows, a multiple of the
-    kernel's 64-lane block, never below one block.
+    Of the chunk sizes of at most about :data:`TARGET_CHUNK_WORK` instance-steps (what one would
+    mind losing to a kill), the one with the lowest estimated wall time: the lanes the kernel runs
+    (a chunk of 200 points runs 256 lanes, one of 500 runs 512) spread over the slots, plus the
+    idle tail at the end (chunks are handed to slots as they free up: more, smaller chunks leave
+    less) and :data:`CHUNK_OVERHEAD_S` per chunk.
 
     Parameters
     ----------
@@ -198,11 +229,23 @@ def default_chunk(params: ParameterSet, grid: Grid, workers: int | None = None) 
     if workers is None:
         from ..sim.backends import default_threads
         workers = default_threads()
+    slots = max(1, int(workers))
     n_steps = max(1, int(round(params["scenario.duration_s"] / params["simulation.dt_s"])))
-    c = max(64, int(TARGET_CHUNK_WORK // n_steps) // 64 * 64)
-    per_slot = grid.size // max(1, CHUNKS_PER_SLOT * int(workers))
-    c = min(c, max(64, per_slot // 64 * 64))
-    return max(1, min(c, grid.size))
+    c_max = max(64, int(TARGET_CHUNK_WORK // n_steps) // 64 * 64)
+    shape = grid.shape
+    cands = set()
+    for d in range(len(shape)):             # every count that gives a distinct rectangular chunk
+        trail = int(np.prod(shape[d + 1:], dtype=np.int64))
+        if trail > c_max:
+            continue
+        for k in range(1, shape[d] + 1):
+            if k * trail > c_max:
+                break
+            cands.add(k * trail)
+    cands.update(range(64, min(c_max, grid.size) + 1, 64))
+    cands = {c for c in cands if c <= grid.size} or {grid.size}
+    best = min(sorted(cands, reverse=True), key=lambda c: _chunking_cost(grid, c, slots, n_steps)[0])
+    return int(best)
 
 
 @dataclass
