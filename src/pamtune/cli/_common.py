@@ -201,3 +201,18 @@ class CleanHelpFormatter(argparse.HelpFormatter):
 
     def _expand_help(self, action: argparse.Action) -> str:
         return clean_rst(super()._expand_help(action))
+
+
+# --------------------------------------------------------------------------- configs
+def load_config(config: Any, overrides: Any = None) -> Any:
+    """The parameter set a command runs: a shipped set or config file of any plant
+    (:func:`pamtune.plants.load`), or a fitted rig file (``pamtune fit dynamic ... --out
+    FITTED.toml``: a TOML with a ``[recording]`` table), mapped onto its plant by
+    :func:`pamtune.rigs.to_plant.load_rig_params`."""
+    from ..rigs.rig import is_rig_file
+
+    if is_rig_file(config):
+        from ..rigs.to_plant import load_rig_params
+        return load_rig_params(config, overrides)
+    from ..plants import load
+    return load(config, overrides)

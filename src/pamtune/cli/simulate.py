@@ -101,18 +101,33 @@ def trajectory_csv(res, params, gains: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..params import load_params
+    from ..plants import PlantParams
     from ..sim import simulate
+    from ._common import load_config
 
-    params = load_params(args.config, parse_overrides(args.overrides))
+    params = load_config(args.config, parse_overrides(args.overrides))   # any plant's set, or a fitted rig
     from ..params.labels import check_setpoint
 
     kw = {}
     if args.setpoint is not None:
         kw["setpoint"] = args.setpoint
     check_setpoint(params, args.setpoint, "--setpoint" if args.setpoint is not None else "scenario.setpoint")
-    res = simulate(params, kp=args.kp, ki=args.ki, kd=args.kd, duration_s=args.duration, dt_s=args.dt,
-                   method=args.method, backend=args.backend, **kw)
+    if isinstance(params, PlantParams):   # the compiled harness (pamtune.plants)
+        from ..errors import ConfigError
+        from ..plants import simulate as plant_simulate
+
+        for flag, val in (("--backend", args.backend), ("--csv", args.csv)):
+            if val is not None:
+                raise ConfigError(flag, val, f"not used with plant {params.plant.name!r} (the classic thesis-table1/"
+                                  "thesis-arm sets only)")
+        if "fitted_rig" in params.extra and args.setpoint is not None:
+            from ..rigs.to_plant import check_rig_setpoint, rig_plant_mapping
+            check_rig_setpoint(rig_plant_mapping(args.config), args.setpoint, "--setpoint")
+        res = plant_simulate(params, kp=args.kp, ki=args.ki, kd=args.kd, duration_s=args.duration, dt_s=args.dt,
+                             method=args.method, inputs={"scenario.setpoint": args.setpoint} if kw else None)
+    else:
+        res = simulate(params, kp=args.kp, ki=args.ki, kd=args.kd, duration_s=args.duration, dt_s=args.dt,
+                       method=args.method, backend=args.backend, **kw)
     gains = {k: float(getattr(args, k) if getattr(args, k) is not None else params[f"controller.{k}"])
              for k in ("kp", "ki", "kd")}
     keys = ["iae", "itae", "ise", "direct", "rise_time", "t98", "overshoot_pct", "t_settle", "final_y",

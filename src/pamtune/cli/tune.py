@@ -197,17 +197,23 @@ def run(args: argparse.Namespace) -> int:
     """Run ``pamtune tune``."""
     import optuna
 
-    from .. import load_params
     from ..study import NoiseSpec, SimEvaluator, default_study_name
     from ..study.runner import Study
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    params = load_params(args.config)
+    from ..plants import PlantEvaluator, PlantParams
+    from ._common import load_config
+    params = load_config(args.config)   # any plant's set, or a fitted rig (pamtune.rigs.to_plant)
     s = resolve_settings(args, params)
     from ..params.labels import check_setpoint
     check_setpoint(params)
     noise = NoiseSpec(sensor_std=s["noise"], jitter=s["jitter"], seed=s["seed"])
-    if s["bench"]:
+    if isinstance(params, PlantParams) and not s["bench"]:
+        if noise.active:
+            raise ConfigError("--noise/--jitter", f"{s['noise']}/{s['jitter']}", "0 for a plant set or fitted rig "
+                              "(set its sensor.noise_std in the config instead)")
+        evaluator = PlantEvaluator(params, s["objective"], s["names"], duration_s=s["duration_s"])
+    elif s["bench"]:
         if noise.active:
             raise ConfigError("--noise/--jitter", f"{s['noise']}/{s['jitter']}",
                               "0 with --bench (the bench brings its own noise)")
@@ -224,6 +230,9 @@ def run(args: argparse.Namespace) -> int:
     progress = not args.json and not args.no_progress and sys.stderr.isatty()
     res = study.run(progress=progress)
     out = res.to_dict()
+    rig_map = params.extra.get("fitted_rig") if isinstance(params, PlantParams) else None
+    if rig_map:
+        out["fitted_rig"] = rig_map
     if s["out"]:
         out["report"] = res.report(str(s["out"]))
     if args.json:
@@ -246,6 +255,12 @@ def run(args: argparse.Namespace) -> int:
     for r in out["thesis"]:
         print(f"  thesis Table {r['table']} test {r['test']} ({r['objective']}: kp={r['kp']}, ki={r['ki']}, "
               f"kd={r['kd']}): noise-free {res.objective} = {r['cost']}{ou}")
+    if rig_map:
+        pr = rig_map.get("projection") or {}
+        print(f"plant: fitted rig {rig_map['rig']} as {rig_map['plant']} (pamtune.rigs.to_plant)"
+              + (f"; static stroke of the projected muscle off by {1e3 * pr['rms_m']:.2f} mm rms" if pr else ""))
+        for line in rig_map.get("not_represented", []):
+            print(f"  not represented: {line}")
     if s["out"]:
         print(f"report: {out['report'].get('summary')}")
     return 0

@@ -147,7 +147,12 @@ def labels_for(params: Any) -> Labels:
     """
     extra = getattr(params, "extra", {}) or {}
     source = getattr(params, "source", None)
-    d = dict(LOAD_DEFAULTS[params["load.type"]])
+    if hasattr(params, "plant"):   # a set of a harness plant (pamtune.plants): no load.type
+        from ..plants import default_bounds
+        d = {"system": params.plant.description, "output": "output", "thesis_gains": False,
+             "bounds": default_bounds(params), "bounds_reason": "the set's [tuning] bounds, else 0-10x its gains"}
+    else:
+        d = dict(LOAD_DEFAULTS[params["load.type"]])
     lab = extra.get("labels", {}) or {}
     tun = extra.get("tuning", {}) or {}
     for name, tab, keys in (("labels", lab, LABEL_KEYS), ("tuning", tun, TUNING_KEYS)):
@@ -165,7 +170,7 @@ def labels_for(params: Any) -> Labels:
     if not isinstance(reasons, Mapping) or not all(isinstance(v, str) for v in reasons.values()):
         raise ConfigError("labels.reasons", reasons, 'a table {"section.name" = "reason"}', source)
     for k in reasons:
-        if k not in params:
+        if k not in (getattr(params, "_data", None) or params):
             raise ConfigError(f"labels.reasons.{k}", reasons[k], "a field 'section.name' of the set", source)
     bounds = _bounds(tun["bounds"], source) if "bounds" in tun else d["bounds"]
     reason = str(tun.get("bounds_reason", "" if "bounds" in tun else d["bounds_reason"]))
@@ -195,7 +200,10 @@ def output_range(params: Any) -> tuple[float, float]:
 
 
 def check_setpoint(params: Any, setpoint: float | None = None, field: str = "scenario.setpoint") -> None:
-    """Raise :class:`~pamtune.errors.ConfigError` if a set-point lies outside :func:`output_range`."""
+    """Raise :class:`~pamtune.errors.ConfigError` if a set-point lies outside :func:`output_range`
+    (sets of the classic schema; a harness plant's set is checked by its own ``valid``)."""
+    if hasattr(params, "plant"):
+        return
     sp = float(params["scenario.setpoint"] if setpoint is None else setpoint)
     lo, hi = output_range(params)
     if not lo < sp <= hi:

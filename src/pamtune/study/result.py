@@ -121,8 +121,10 @@ class TuneResult:
         if self._ref is None:
             from .evaluator import SimEvaluator
 
+            from ..plants import PlantEvaluator
+
             ev = self._study.evaluator
-            if isinstance(ev, SimEvaluator):
+            if isinstance(ev, (SimEvaluator, PlantEvaluator)):   # a plant's evaluator is noise-free
                 self._ref = ev.noise_free()
             else:
                 self._ref = SimEvaluator(self._study.params, self.objective, self.names)
