@@ -195,3 +195,54 @@ def test_antagonistic_pair_is_symmetric_and_cocontraction_stiffens():
     b = pl.simulate_batch(p, kp=np.array([0.02, 0.02]), ki=0.0, kd=0.0, duration_s=1.0,
                           inputs={"pair.cocontraction": np.array([0.3, 0.6])})
     assert abs(b.final_y[1]) < abs(b.final_y[0])
+
+
+def test_antagonistic_pair_matches_an_independent_ode_solution():
+    """PI on the angle, no dead times, single-exponential regulators: the two-muscle joint against
+    LSODA on the same continuous system built from the model functions, within 0.1 %."""
+    from pamtune.plants.regulator import equilibrium_length
+    p = pl.load("antagonistic-pair", {"regulator.up_dead_time_s": 0.0, "regulator.down_dead_time_s": 0.0,
+                                      "regulator.up_weight_fast": 1.0, "regulator.down_weight_fast": 1.0,
+                                      "controller.rate_hz": 0.0})
+    kp, ki, T_end = 0.01, 0.05, 1.0
+    r = pl.simulate(p, kp=kp, ki=ki, kd=0.0, duration_s=T_end, dt_s=1e-5, record=100)
+    assert r.status == "ok" and np.max(np.abs(r.signals["u"])) < 1.0
+    g = {k.replace(".", "_"): p[k] for k in p}
+    c0 = g["pair_cocontraction"]
+    setp = lambda c: float(reg.regulator_setpoint(10.0 * min(max(c, 0.0), 1.0), g["regulator_dead_band_v"],
+                                                  g["regulator_gain_pa_per_v"], g["regulator_p_max_pa"]))
+    p0 = setp(c0)
+    L, n, lr, kb, cm = (g["muscle_thread_length_m"], g["muscle_turns"], g["muscle_rest_length_m"],
+                        g["muscle_braid_stiffness_n_per_m"], g["muscle_damping_n_s_per_m"])
+    l0 = float(equilibrium_length(p0, g["pair_pretension_n"], L, n, lr, kb))
+    rad = g["joint_pulley_radius_m"]
+    sp = g["scenario_setpoint"]
+
+    def lag(x, target):
+        up = target >= x
+        return (target - x) / (g["regulator_up_tau_fast_s"] if up else g["regulator_down_tau_fast_s"])
+
+    def f(t, s):
+        th, om, x1, x2, I, iae = s
+        e = sp - th * 180.0 / np.pi
+        u = kp * e + ki * I
+        l1, l2 = muscle_length(th, l0, rad, 0.0), muscle_length(th, l0, -rad, 0.0)
+        T1 = tension(x1, l1, -rad * om, L, n, lr, kb, cm)
+        T2 = tension(x2, l2, rad * om, L, n, lr, kb, cm)
+        acc = acceleration(T1 - T2, th, om, g["joint_inertia_kg_m2"], rad, g["joint_spring_n_m_per_rad"], 0.0,
+                           g["joint_damping_n_m_s_per_rad"], 0.0)
+        return [om, acc, lag(x1, setp(c0 + u)), lag(x2, setp(c0 - u)), e, abs(e)]
+
+    sol = solve_ivp(f, (0.0, T_end), [0, 0, p0, p0, 0, 0], method="LSODA", rtol=1e-9, atol=1e-10, max_step=2e-4)
+    assert r.metrics["iae"] == pytest.approx(sol.y[5, -1], rel=1e-3)
+    assert r.metrics["final_y"] == pytest.approx(sol.y[0, -1] * 180.0 / np.pi, rel=1e-3)
+
+
+def test_harness_backend_of_the_classic_api(monkeypatch):
+    from pamtune.sim import backends
+    from pamtune.sim.harness_backend import run_harness
+    monkeypatch.setitem(backends.BACKENDS, "harness", run_harness)
+    a = pamtune.simulate_batch("thesis-table1", duration_s=0.1, record=20, backend="harness", **GAINS)
+    b = pamtune.simulate_batch("thesis-table1", duration_s=0.1, record=20, backend="numba", **GAINS)
+    assert np.max(_rel(a.data, b.data)) < 1e-9
+    np.testing.assert_allclose(a.trajectories, b.trajectories, rtol=1e-9, atol=1e-9)
