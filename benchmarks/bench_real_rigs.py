@@ -53,6 +53,8 @@ def rig_a(starts: int) -> dict:
     for label, r in (("hysteresis", rig), ("no hysteresis (baseline)", _no_hysteresis(rig))):
         t0 = time.perf_counter()
         f = fit_rig(r, rec, part="cycle:1", n_starts=starts)
+        if label == "hysteresis":
+            f_hyst = f
         res = {"fit_s": time.perf_counter() - t0, "estimates": f.estimates, "stderr": f.stderr,
                "verdicts": f.verdicts, "fit_nrmse": {k: v["nrmse"] for k, v in f.signals.items()}}
         for part in ("cycle:2", "cycle:4"):
@@ -64,7 +66,7 @@ def rig_a(starts: int) -> dict:
                       "branches_nrmse": {b: x["nrmse"] for b, x in v["branches"][c].items()},
                       "loops_m": v["loops"][c]}
         out[label] = res
-    out["regulator_settling"] = settling(rig)
+    out["regulator_settling"] = settling(f_hyst.rig)
     return out
 
 
@@ -75,42 +77,82 @@ def _no_hysteresis(rig):
     return r
 
 
-def settling(rig) -> dict:
-    """Settling times of the regulator model (the authors' step-response constants, the static
-    characteristic of the rig file) for the measured protocol: alternating command steps
-    0.6 V <-> 8.28 V, LabVIEW at 100 Hz, the pressure seen as the VP8 voltage p[V] = (p[bar] + 1)/0.9.
+VP8_LSB_V = 5.0 / 1024.0   # the p[V] reading moves in steps of 0.0049 V (the staircase file's p[V] values)
 
-    Criterion (chosen from the file name "10_cycl_ma_p_0.005V" before computing): settled at the
-    first sample after the step where the reading is within 0.005 V of its own 10-sample moving
-    average. An alternative reading (the moving average changes by <= 0.005 V per sample) is
-    reported too."""
+
+def settling(rig) -> dict:
+    """Settling times of the regulator model against the measured ones (file
+    ``settling_time_10_cycl_ma_p_0.005V.csv``: alternating command steps 0.6 V <-> 8.28 V, LabVIEW at
+    100 Hz; rows with u = 8.28 V are fills, u = 0.6 V vents; row 1 is a start-up timestamp).
+
+    The model: the rig's regulator (static characteristic and dead band as fitted on the staircase,
+    the authors' dead times and double exponentials up/down) driven by the *command* in volts; its
+    gauge pressure seen as the Schmalz VP8 reading ``p[V] = (p[bar] + 1) / 0.9`` (the band is in
+    sensor volts, not bar: 0.005 V = 0.0045 bar, one 0.0049 V step of the reading, 0.1 % of the
+    5.2 V fill step). 0.6 V is at the regulator's dead band (fitted 0.58 V: target 0.01 bar, the
+    vent ends at atmosphere); 8.28 V is below saturation (4.6 bar of 5.7).
+
+    Criterion, decided from the data description before computing (this commit's review of the
+    earlier two readings): the standard settling time, the time after the command step from which
+    the 10-sample (100 ms) trailing moving average of the reading stays within 0.005 V of its final
+    value (the moving average needs 10 samples because the band is one step of the reading, across
+    which single samples flicker). The model holds each command 10 s so the final value is the
+    steady state. The earlier two readings (the sample within 0.005 V of its moving average; the
+    moving average moving by <= 0.005 V per sample) are reported as alternatives, not chosen. Each is
+    computed on the smooth model reading and on the reading quantised to 0.0049 V steps.
+    """
     raw = np.genfromtxt(SETTLE, delimiter=",", skip_header=1)[1:]        # row 1 is a timestamp
-    meas = {"fill": float(np.mean(raw[raw[:, 0] > 5, 1]) / 1e3), "vent": float(np.mean(raw[raw[:, 0] < 5, 1]) / 1e3)}
-    dt = 0.01
-    hold = 4.0
-    t = np.arange(0, 4 * hold, dt)
-    u = np.where((t // hold) % 2 == 1, 8.28, 0.6)
-    u[t < hold] = 0.6
-    p0 = 0.0
-    p = replay_regulator(rig, t, u, p0, staircase=False, period=None, dt=1e-3)
-    v = (p / 1e5 + 1.0) / 0.9
-    out = {"measured_s": meas}
-    for name, crit in (("within 0.005 V of the 10-sample mean", "dev"), ("10-sample mean moves <= 0.005 V per sample", "slope")):
-        res = {}
-        for phase, k0 in (("fill", int(hold / dt)), ("vent", int(2 * hold / dt))):
-            ma = np.convolve(v, np.ones(10) / 10, mode="full")[:len(v)]
-            ts = math.nan
-            for k in range(k0 + 10, k0 + int(hold / dt)):
-                ok = abs(v[k] - ma[k]) <= 0.005 if crit == "dev" else abs(ma[k] - ma[k - 1]) <= 0.005
-                if ok:
-                    ts = (k - k0) * dt
-                    break
-            res[phase] = {"predicted_s": ts, "error_pct": _pct(ts, meas[phase])}
-        out[name] = res
+    fills, vents = raw[raw[:, 0] > 5, 1] / 1e3, raw[raw[:, 0] < 5, 1] / 1e3
+    meas = {"fill": float(np.mean(fills)), "vent": float(np.mean(vents))}
+    spread = {"fill": [float(fills.min()), float(fills.max()), float(np.std(fills, ddof=1)), int(fills.size)],
+              "vent": [float(vents.min()), float(vents.max()), float(np.std(vents, ddof=1)), int(vents.size)]}
+    dt, hold = 0.01, 10.0
+    t = np.arange(0.0, 3 * hold, dt)
+    u = np.where((t >= hold) & (t < 2 * hold), 8.28, 0.6)
     g = rig.get
+    p0 = float(regulator_setpoint(0.6, g("regulator.dead_band_v"), g("regulator.gain_pa_per_v"), g("regulator.p_max_pa")))
+    p = replay_regulator(rig, t, u, p0, staircase=False, period=None, dt=1e-3)
+    smooth = (p / 1e5 + 1.0) / 0.9
+    out = {"measured_s": meas, "measured_min_max_sd_n": spread,
+           "reading_V": {"at 0.6 V": float(smooth[int(hold / dt) - 1]), "at 8.28 V": float(smooth[int(2 * hold / dt) - 1])}}
+    crits = (("chosen: moving average stays within 0.005 V of its final value", "band"),
+             ("alternative: sample within 0.005 V of its 10-sample moving average", "dev"),
+             ("alternative: moving average moves <= 0.005 V per sample", "slope"))
+    for reading, v in (("smooth", smooth), ("quantised 0.0049 V", np.round(smooth / VP8_LSB_V) * VP8_LSB_V)):
+        ma = np.convolve(v, np.ones(10) / 10, mode="full")[:len(v)]
+        for name, crit in crits:
+            res = {}
+            for phase, k0 in (("fill", int(hold / dt)), ("vent", int(2 * hold / dt))):
+                k1 = k0 + int(hold / dt)
+                ts = math.nan
+                if crit == "band":
+                    out_of = np.nonzero(np.abs(ma[k0:k1] - ma[k1 - 1]) > 0.005)[0]
+                    ts = (out_of[-1] + 1) * dt if out_of.size else 0.0
+                else:
+                    for k in range(k0 + 10, k1):
+                        ok = abs(v[k] - ma[k]) <= 0.005 if crit == "dev" else abs(ma[k] - ma[k - 1]) <= 0.005
+                        if ok:
+                            ts = (k - k0) * dt
+                            break
+                res[phase] = {"predicted_s": ts, "error_pct": _pct(ts, meas[phase])}
+            out[f"{name} [{reading}]"] = res
+        if reading == "smooth":   # how far the model's reading still is from its final value when the rig had settled
+            out["model reading minus final at the measured settling time [V]"] = {
+                ph: float(ma[k0 + int(round(meas[ph] / dt))] - ma[k0 + int(hold / dt) - 1])
+                for ph, k0 in (("fill", int(hold / dt)), ("vent", int(2 * hold / dt)))}
     out["static_8.28V_bar"] = float(regulator_setpoint(8.28, g("regulator.dead_band_v"), g("regulator.gain_pa_per_v"),
                                                        g("regulator.p_max_pa"))) / 1e5
     return out
+
+
+def settling_only() -> dict:
+    """The settling section alone: the regulator's static characteristic fitted on cycle 1 (a few
+    seconds), then :func:`settling`."""
+    rig = load_rig(RIG_A)
+    rec = read_recording(STAIR, rig.recording)
+    f = fit_rig(rig, rec, part="cycle:1", names=["regulator.dead_band_v", "regulator.gain_pa_per_v", "regulator.p_max_pa"],
+                n_starts=1)
+    return {"static characteristic (cycle 1)": f.estimates, **settling(f.rig)}
 
 
 def rig_b(starts: int) -> dict:
@@ -197,10 +239,18 @@ def main() -> int:
     ap.add_argument("--starts", type=int, default=2, help="least-squares starts per fit (default 2)")
     ap.add_argument("--quick", action="store_true", help="one start per fit")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--settling-only", action="store_true", help="only the regulator settling section (seconds)")
     args = ap.parse_args()
     if not STAIR.exists() or not AARL.exists():
         print(f"shared recordings not found under {REAL} (set PAMTUNE_REAL_DATA)")
         return 2
+    if args.settling_only:
+        s = settling_only()
+        if args.json:
+            print(json.dumps(s, indent=1, default=float))
+        else:
+            _report_settling(s)
+        return 0
     starts = 1 if args.quick else args.starts
     t0 = time.perf_counter()
     res = {"rig A": rig_a(starts), "rig B": rig_b(starts), "synthetic": synthetic(starts)}
@@ -230,14 +280,7 @@ def _report(res: dict) -> None:
     print("\nestimates (cycle 1):")
     for k, v in a["hysteresis"]["estimates"].items():
         print(f"- {k} = {v:.5g} +/- {a['hysteresis']['stderr'][k]:.2g}: {a['hysteresis']['verdicts'][k]}")
-    s = a["regulator_settling"]
-    print(f"\nregulator settling (authors' step-response constants; measured fill {s['measured_s']['fill']:.3f} s, "
-          f"vent {s['measured_s']['vent']:.3f} s):")
-    for name in s:
-        if name in ("measured_s", "static_8.28V_bar"):
-            continue
-        print(f"- {name}: fill {s[name]['fill']['predicted_s']:.3f} s ({s[name]['fill']['error_pct']:+.0f} %), "
-              f"vent {s[name]['vent']['predicted_s']:.3f} s ({s[name]['vent']['error_pct']:+.0f} %)")
+    _report_settling(a["regulator_settling"])
     b = res["rig B"]
     print("\n## Rig B: AARL PWM valves, fit fill, validate vent\n")
     print("| valve law | fill p nrmse | fill s nrmse | vent p nrmse | vent s nrmse | vent dp/dt pred/meas [bar/s] | vent 10-90 % pred/meas [s] |")
@@ -264,6 +307,23 @@ def _report(res: dict) -> None:
     for k, v in res["synthetic"].items():
         print(f"- {k}: {json.dumps(v, default=float)}")
     print(f"\nwall {res['wall_s']:.0f} s")
+
+
+def _report_settling(s: dict) -> None:
+    mf, mv = s["measured_min_max_sd_n"]["fill"], s["measured_min_max_sd_n"]["vent"]
+    print(f"\nregulator settling (authors' step-response constants, static characteristic fitted on cycle 1; "
+          f"measured fill {s['measured_s']['fill']:.3f} s (min {mf[0]:.3f}, max {mf[1]:.3f}, sd {mf[2]:.3f}, n {mf[3]}), "
+          f"vent {s['measured_s']['vent']:.3f} s (min {mv[0]:.3f}, max {mv[1]:.3f}, sd {mv[2]:.3f}, n {mv[3]}); "
+          f"target within 15 %):")
+    print(f"- model reading p[V]: {json.dumps({k: round(v, 4) for k, v in s['reading_V'].items()})}; "
+          f"8.28 V -> {s['static_8.28V_bar']:.3f} bar")
+    for name, r in s.items():
+        if not (isinstance(r, dict) and "fill" in r and isinstance(r["fill"], dict) and "predicted_s" in r["fill"]):
+            continue
+        print(f"- {name}: fill {r['fill']['predicted_s']:.3f} s ({r['fill']['error_pct']:+.0f} %), "
+              f"vent {r['vent']['predicted_s']:.3f} s ({r['vent']['error_pct']:+.0f} %)")
+    k = "model reading minus final at the measured settling time [V]"
+    print(f"- {k}: fill {s[k]['fill']:+.4f}, vent {s[k]['vent']:+.4f} (band +-0.005)")
 
 
 if __name__ == "__main__":
