@@ -238,10 +238,7 @@ def test_antagonistic_pair_matches_an_independent_ode_solution():
     assert r.metrics["final_y"] == pytest.approx(sol.y[0, -1] * 180.0 / np.pi, rel=1e-3)
 
 
-def test_harness_backend_of_the_classic_api(monkeypatch):
-    from pamtune.sim import backends
-    from pamtune.sim.harness_backend import run_harness
-    monkeypatch.setitem(backends.BACKENDS, "harness", run_harness)
+def test_harness_backend_of_the_classic_api():
     a = pamtune.simulate_batch("thesis-table1", duration_s=0.1, record=20, backend="harness", **GAINS)
     b = pamtune.simulate_batch("thesis-table1", duration_s=0.1, record=20, backend="numba", **GAINS)
     assert np.max(_rel(a.data, b.data)) < 1e-9

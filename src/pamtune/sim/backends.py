@@ -8,6 +8,10 @@
     The same kernel source executed by the Python interpreter, one instance and one step at a
     time, with no compilation: slow and obviously the same equations. Tests compare the compiled
     backend against it.
+``harness``
+    The same model as the ``pam-valves`` plant on the generated plant harness
+    (:mod:`pamtune.sim.harness`, docs/plants.md): opt-in (``backend="harness"`` or
+    ``PAMTUNE_BACKEND=harness``), equal to ``reference`` to 1e-9 (tested), faster on AVX2.
 
 A GPU backend would compile the lane functions with ``numba.cuda.jit`` (one thread per lane);
 nothing in the physics needs to change.
@@ -210,7 +214,13 @@ def _reference_blocks(P, opts, dt, seeds, out, rec, n):
         K.RUN_BLOCK[w](P[s:e], opts, float(dt), seeds[s:e], out[s:e], rec[s:e], *_switches(opts))
 
 
-BACKENDS: dict[str, Callable] = {"numba": run_numba, "reference": run_reference}
+def run_harness(P, opts, dt, seeds, out, rec, threads: int | None = None) -> None:
+    """The same batch on the plant harness (:mod:`pamtune.sim.harness_backend`): opt-in."""
+    from .harness_backend import run_harness as run
+    run(P, opts, dt, seeds, out, rec, threads=threads)
+
+
+BACKENDS: dict[str, Callable] = {"numba": run_numba, "reference": run_reference, "harness": run_harness}
 
 
 def get_backend(name: str) -> Callable:

@@ -21,8 +21,10 @@ switches, controller options) with every row of its work matrix a literal consta
 plant's functions into it by their argument names, writes it to a file named by a digest of
 everything compiled (the generated text, the plant's source files, :mod:`pamtune.models`,
 :mod:`pamtune.control.pid`, this file, numba's version) and compiles it with numba's on-disk
-cache. So the cache key covers everything compiled, and variants are compiled on demand: a switch
-that is never used costs nothing, and one configuration costs one compile.
+cache (the digest is :func:`pamtune.sim.cache.kernel_digest`, which adds the Python, NumPy, numba
+and llvmlite versions and the CPU and its features). So the cache key covers everything compiled,
+and variants are compiled on demand: a switch that is never used costs nothing, and one
+configuration costs one compile.
 
 Each step of a block is three lane loops (controller | actuation + plant | health + metrics),
 written without early exits or short-circuit conditions (bitwise ``&`` on booleans, selects
@@ -555,17 +557,17 @@ def cache_dir() -> Path:
     return p
 
 
-def _library_digest() -> str:
-    import numba
+#: Files of pamtune compiled into every harness (with the plant's own source files).
+HARNESS_SOURCES = ("models/*.py", "control/pid.py", "params/spec.py", "sim/kernel.py", "sim/harness.py",
+                   "plants/protocol.py")
 
-    root = Path(__file__).resolve().parents[1]
-    files = sorted([*root.glob("models/*.py"), root / "control" / "pid.py", root / "sim" / "kernel.py",
-                    Path(__file__).resolve(), root / "plants" / "protocol.py"])
-    h = hashlib.sha256(numba.__version__.encode())
-    for f in files:
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()
+
+def _library_digest(plant_files=()) -> str:
+    """:func:`pamtune.sim.cache.kernel_digest` (file contents, Python/NumPy/numba/llvmlite
+    versions, the CPU and its features) over the harness's sources and the plant's files."""
+    from .cache import kernel_digest, source_files
+
+    return kernel_digest(source_files(HARNESS_SOURCES) + list(plant_files))
 
 
 @dataclass
@@ -643,9 +645,7 @@ def compile_plant(plant, *, method: str = "euler", switches: Mapping[str, str] |
                   f"WIDTH = {width}", f"NROWS = {len(g.rows)}", ""]
         src = "\n".join(header) + body
         h = hashlib.sha256(src.encode())
-        h.update(_library_digest().encode())
-        for f in plant.source_files():
-            h.update(f.read_bytes())
+        h.update(_library_digest(plant.source_files()).encode())
         digest = h.hexdigest()[:24]
         safe = "".join(c if c.isalnum() else "_" for c in plant.name)
         path = cache_dir() / f"harness_{safe}_{digest}.py"
