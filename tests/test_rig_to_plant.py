@@ -173,3 +173,27 @@ def test_cli_errors_are_one_line(tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr and "plant.drive" in r.stderr
     r = _pamtune("tune", _gaylord_rig(tmp_path), "--budget", "5", "--noise", "0.001", cwd=tmp_path)
     assert r.returncode == 2 and "Traceback" not in r.stderr and "--noise" in r.stderr
+
+
+def test_demo_real_section_is_skipped_without_the_data(tmp_path, monkeypatch):
+    from pamtune.report.demo import run_demo
+
+    monkeypatch.setenv("PAMTUNE_REAL_DATA", str(tmp_path / "nowhere"))
+    rep = run_demo(tmp_path / "demo", steps=("real",), progress=False)
+    text = (tmp_path / "demo" / "README.md").read_text()
+    assert "From a real recording to tuned gains" in text and "Skipped" in text
+    assert "skipped" in rep.facts["real_rig"]
+
+
+@need_real
+def test_demo_real_section_fits_validates_and_tunes(tmp_path, monkeypatch):
+    from pamtune.report.demo import run_demo
+
+    monkeypatch.setenv("PAMTUNE_REAL_DATA", str(REAL))
+    rep = run_demo(tmp_path / "demo", steps=("real",), progress=False)
+    f = rep.facts["real_rig"]
+    assert f["validation_position_nrmse"] < 0.03            # issue 13's target, on a cycle not fitted
+    assert f["trusted"] and f["plant"] == "hysteretic-muscle"
+    assert math.isfinite(f["iae_tuned"]) and math.isfinite(f["iae_own"])
+    assert (tmp_path / "demo" / "real_rig.png").stat().st_size > 10_000
+    assert "Skipped" not in (tmp_path / "demo" / "README.md").read_text()

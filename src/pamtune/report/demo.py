@@ -12,6 +12,8 @@ Steps (each writes its figures into the report folder and a section of ``README.
 3. Tuning in simulation with a small budget, several optimisers side by side (convergence plot,
    recommended gains, noise-free score).
 4. A coarse brute-force map of the objective (fig. 41 style) with the tuned gains on it.
+5. From a real recording to tuned gains: rig A fitted, validated on another cycle, tuned
+   (:mod:`pamtune.report.real_rig`; skipped, with a note, without ``../shared/data/real/``).
 """
 from __future__ import annotations
 
@@ -308,8 +310,10 @@ def step_map(p: ParameterSet, rep: DemoReport, n_axis: int = 41) -> None:
         + f" (cost: {lab.objective_label('iae')})." + marked + "\n\n" + f"![map]({rep.files['map']})\n")
 
 
+from .real_rig import step_real_rig  # noqa: E402  (issue 13: rig A from its recording to tuned gains)
+
 STEPS: dict[str, Callable[..., None]] = {"thesis": step_thesis_gains, "spread": step_spread,
-                                         "tuning": step_tuning, "map": step_map}
+                                         "tuning": step_tuning, "map": step_map, "real": step_real_rig}
 
 
 def run_demo(out_dir: str | Path = "reports/demo", params: str | ParameterSet = "thesis-table1",
