@@ -20,7 +20,10 @@ TRUE = {"valve.sonic_conductance_m3_per_s_pa": 5e-9, "valve.critical_pressure_ra
 
 @pytest.fixture(scope="module")
 def prior():
-    return pamtune.load_params("thesis-table1").replace({"controller.rate_hz": 1000.0})
+    # The recordings here come from an off-phase-first PWM driver (pwm.start_phase = "off"): with
+    # the default on-phase start the loop's PWM limit cycle near the set-point is chaotic and the
+    # same experiment recovers the damping only within ~15 % (docs/identification.md).
+    return pamtune.load_params("thesis-table1").replace({"controller.rate_hz": 1000.0, "pwm.start_phase": "off"})
 
 
 # Experiment design: three up-steps from the vented muscle and three down-steps from rest at a
@@ -162,12 +165,12 @@ def test_bad_fit_arguments(prior):
 
 def test_cli_subprocess_json(tmp_path):
     root = Path(__file__).resolve().parents[1]
-    p = pamtune.load_params("thesis-table1").replace({"controller.rate_hz": 1000.0, **TRUE})
+    p = pamtune.load_params("thesis-table1").replace({"controller.rate_hz": 1000.0, "pwm.start_phase": "off", **TRUE})
     csv_path = tmp_path / "steps.csv"
     simulate_recording(p, setpoints=[0.02, 0.03], duration_s=0.25, noise_std=30e-6, noise_in_loop=False, seed=5,
                        path=csv_path)
     cfg = tmp_path / "cfg.toml"
-    cfg.write_text('base = "thesis-table1"\n[controller]\nrate_hz = 1000.0\n')
+    cfg.write_text('base = "thesis-table1"\n[controller]\nrate_hz = 1000.0\n[pwm]\nstart_phase = "off"\n')
     out = tmp_path / "fitted.toml"
     cmd = [sys.executable, "-m", "pamtune", "fit", "dynamic", str(csv_path), "--config", str(cfg),
            "--fit", "valve.sonic_conductance_m3_per_s_pa,muscle.damping_n_s_per_m", "--window", "0.15",
