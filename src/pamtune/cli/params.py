@@ -27,15 +27,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import ConfigError
-    from ..params import available_sets, load_params
     from ..params.spec import SECTIONS
+    from ..plants import PlantParams, available_sets as plant_sets, load as load_params   # any plant's set
 
     action = args.params_command
     if action is None:
         args._parser.print_help()
         return 0
     if action == "list":
-        names = available_sets()
+        names = list(plant_sets())   # the classic sets (data/params) and the plant sets (plants/sets)
         if args.json:
             print_json({"sets": [{"name": n, "description": load_params(n).extra.get("meta", {}).get("description", "")}
                                  for n in names]})
@@ -43,7 +43,10 @@ def run(args: argparse.Namespace) -> int:
             for n in names:
                 print(f"{n:20s} {load_params(n).extra.get('meta', {}).get('description', '')}")
         return 0
-    p = load_params(args.name)
+    from ._common import load_config
+    p = load_config(args.name)
+    if isinstance(p, PlantParams):
+        SECTIONS = tuple(dict.fromkeys(f.section for f in p.plant.fields))
     if action == "write":
         from pathlib import Path
         from ..params.labels import extra_toml
@@ -66,9 +69,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"parameter set {p.name!r} ({p.source}): {lab.system}")
     print(f"output: {lab.output_label}; default tuning bounds {lab.bounds_text()}"
           + (f" ({lab.bounds_reason})" if lab.bounds_reason else ""))
-    from ..params.labels import output_range
-    lo, hi = output_range(p)
-    print(f"reachable set-points (muscle geometry): ({lo:.6g}, {hi:.6g}] {lab.unit}")
+    if isinstance(p, PlantParams):
+        print(f"plant {p.plant.name!r}: {p.plant.description} (docs/plants.md)")
+    else:
+        from ..params.labels import output_range
+        lo, hi = output_range(p)
+        print(f"reachable set-points (muscle geometry): ({lo:.6g}, {hi:.6g}] {lab.unit}")
     section = None
     for r in rows:
         sec = r["key"].split(".")[0]
