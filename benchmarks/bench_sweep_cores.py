@@ -122,9 +122,9 @@ def dask_scaling(grid: str, duration: float | None, workdir: Path) -> dict:
         r = _child_run(["sweep", "thesis-table1", "--grid", grid, "--objective", "iae", "--scheduler", "local",
                         "--workers", str(w), "--out", str(workdir / f"dask{w}.zarr"), "--json", *extra])
         s = r["summary"]
-        # the summary's wall time counts from the first chunk submitted (cluster start-up excluded)
-        out[w] = {"sweep_wall_s": s.get("wall_s"), "process_wall_s": r["wall_s"], "cpu_s_client": r["cpu_s"],
-                  "sims_per_s": s.get("sims_per_s"), "chunks": s.get("n_chunks"), "load_before": r["load_before"],
+        # from the first chunk handed out: the cluster's start-up and the workers' kernel load excluded
+        out[w] = {"sweep_wall_s": s.get("wall_s") - s.get("setup_s", 0.0), "setup_s": s.get("setup_s"), "process_wall_s": r["wall_s"], "cpu_s_client": r["cpu_s"],
+                  "sims_per_s": s.get("simulations") / (s.get("wall_s") - s.get("setup_s", 0.0)), "chunks": s.get("n_chunks"), "load_before": r["load_before"],
                   "load_after": r["load_after"]}
     if out[1]["sweep_wall_s"] and out[2]["sweep_wall_s"]:
         out["speedup_2_vs_1"] = out[1]["sweep_wall_s"] / out[2]["sweep_wall_s"]
@@ -136,8 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--grid", default=GRID, help=f"grid of the in-process run (default {GRID}: 10^4 points)")
     ap.add_argument("--duration", type=float, help="simulated seconds per point (default: the set's 5 s)")
     ap.add_argument("--dask", action="store_true", help="also LocalCluster scaling, 1 vs 2 workers")
-    ap.add_argument("--dask-grid", default="kp=0:990:30,ki=0:990:30,kd=1",
-                    help="grid of the LocalCluster runs (default 34 x 34 = 1 156 points)")
+    ap.add_argument("--dask-grid", default="kp=0:990:15,ki=0:990:15,kd=1",
+                    help="grid of the LocalCluster runs (default 67 x 67 = 4 489 points)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     import pamtune
@@ -162,8 +162,9 @@ def main(argv: list[str] | None = None) -> int:
     if "dask_local_cluster" in res:
         dc = res["dask_local_cluster"]
         for w in (1, 2):
-            print(f"LocalCluster {w} worker(s), {args.dask_grid}: sweep {dc[w]['sweep_wall_s']:.1f} s "
-                  f"({dc[w]['sims_per_s']:.0f} sim/s; process incl. cluster start {dc[w]['process_wall_s']:.1f} s), "
+            print(f"LocalCluster {w} worker(s), {args.dask_grid}: chunks {dc[w]['sweep_wall_s']:.1f} s "
+                  f"({dc[w]['sims_per_s']:.0f} sim/s, {dc[w]['chunks']} chunks; cluster start and kernel load "
+                  f"{dc[w]['setup_s']:.1f} s; whole process {dc[w]['process_wall_s']:.1f} s), "
                   f"load {dc[w]['load_before'][0]} -> {dc[w]['load_after'][0]}")
         if "speedup_2_vs_1" in dc:
             print(f"speed-up 2 vs 1 workers: {dc['speedup_2_vs_1']:.2f}x")

@@ -372,6 +372,7 @@ class SweepSummary:
     optimum: dict[str, Any]
     resumed: bool
     repaired: list[list[int]] = field(default_factory=list)
+    setup_s: float = 0.0
 
     @property
     def sims_per_s(self) -> float:
@@ -497,6 +498,7 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
     if todo and not (settings.scheduler or settings.cluster):
         _warm_kernel(config)
     t0 = time.perf_counter()
+    t_chunks = [t0]        # when the first chunk was handed out (after a cluster's start-up)
     run_id = st.begin_run(mode="dask" if (settings.scheduler or settings.cluster) else "in-process")
 
     def commit(idx, sl, data, info):
@@ -513,7 +515,7 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
     try:
         if settings.scheduler or settings.cluster:
             mode = "dask"
-            workers = _run_dask(config, grid, todo, settings, commit, say)
+            workers = _run_dask(config, grid, todo, settings, commit, say, t_chunks)
         else:
             workers = _run_local(config, grid, todo, settings.threads, commit)
     finally:
@@ -524,7 +526,7 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
     return SweepSummary(out=str(out), shape=grid.shape, chunk_shape=chunk_shape, n_chunks=n_chunks,
                         chunks_before=before, chunks_computed=finished - before, simulations=n_sims, wall_s=wall,
                         compute_s=compute_s, mode=mode, workers=workers, optimum=opt, resumed=before > 0,
-                        repaired=[list(k) for k in repaired])
+                        repaired=[list(k) for k in repaired], setup_s=t_chunks[0] - t0)
 
 
 def _warm_kernel(config: Mapping[str, Any]) -> None:
@@ -629,7 +631,8 @@ def probe_scheduler(addr: str, timeout: float = PROBE_TIMEOUT_S) -> None:
                                                f"{exc.strerror or exc})") from None
 
 
-def _run_dask(config, grid: Grid, todo, settings: SweepSettings, commit, say: Callable[[str], None]) -> int:
+def _run_dask(config, grid: Grid, todo, settings: SweepSettings, commit, say: Callable[[str], None],
+              t_chunks: list[float]) -> int:
     try:
         from distributed import Client, as_completed
     except ImportError:  # pragma: no cover - distributed is a dependency
@@ -677,6 +680,12 @@ def _run_dask(config, grid: Grid, todo, settings: SweepSettings, commit, say: Ca
                     say("sweep: still no worker after another 30 s; waiting")
             n_workers = count()
         say(f"sweep: {len(todo)} chunk(s) on {n_workers} Dask worker(s)")
+        if todo:     # every worker loads the kernel now, in parallel, not inside its first chunk
+            try:
+                client.run(_warm_kernel, dict(config))
+            except Exception:
+                pass
+        t_chunks[0] = time.perf_counter()
         futs = {}
         for idx, sl in todo:
             f = client.submit(evaluate_chunk_timed, config, grid.chunk_spec(idx, sl), pure=False, retries=2,
