@@ -121,11 +121,45 @@ def test_elastic_rig_is_projected_with_its_residual():
     assert math.sqrt(np.mean(e ** 2)) == pytest.approx(pr["rms_m"], rel=1e-6)
 
 
+def _pressure_rig(tmp_path: Path) -> Path:
+    text = RIG_A.read_text().replace('drive = "regulator"', 'drive = "pressure"').replace(
+        'outputs = ["position", "pressure"]', 'outputs = ["position"]')
+    p = tmp_path / "pressure_rig.toml"
+    p.write_text(text)
+    return p
+
+
 def test_unmappable_drive_and_unreachable_setpoint(tmp_path):
     with pytest.raises(ConfigError, match="plant.drive"):
-        rig_plant_mapping(RIG_B)
+        rig_plant_mapping(_pressure_rig(tmp_path))
     with pytest.raises(ConfigError, match="scenario.setpoint"):
         load_rig_params(_gaylord_rig(tmp_path), {"scenario.setpoint": 0.5})
+
+
+def test_valve_rig_maps_onto_pam_valves(tmp_path):
+    m = rig_plant_mapping(RIG_B)          # the shipped rig B description (its start values)
+    p, rig = m.params, load_rig(RIG_B)
+    assert m.plant == "pam-valves" and p["load.type"] == "mass_spring"
+    l0, L, n = rig.geometry()
+    W, kl, kb = rig.get("load.force_n"), rig.get("load.stiffness_n_per_m"), rig.get("muscle.braid_stiffness_n_per_m")
+    assert p["muscle.thread_length_m"] == pytest.approx(L) and p["muscle.turns"] == pytest.approx(n)
+    assert p["supply.gauge_pressure_pa"] == rig.get("valves.supply_pressure_pa")
+    assert p["valve.sonic_conductance_m3_per_s_pa"] == rig.get("valves.fill_conductance_m3_per_s_pa")
+    assert p["valve.critical_pressure_ratio"] == rig.get("valves.critical_pressure_ratio")
+    # vented equilibrium: braid stretch holds the load; the weight is the rig's load at that length
+    l_init = p["muscle.initial_length_m"]
+    assert kb * (l_init - l0) == pytest.approx(W + kl * (l0 - l_init), rel=1e-9)
+    assert p["load.mass_kg"] * p["load.gravity_m_per_s2"] == pytest.approx(W + kl * (l0 - l_init), rel=1e-12)
+    assert p["load.spring_n_per_m"] == kl
+    # Table 1's 20 mm is out of this rig's reach: half the reachable stroke, and it says so
+    assert 0.0 < p["scenario.setpoint"] < m.reachable_stroke_m < 0.02
+    assert p["scenario.setpoint"] == pytest.approx(0.5 * m.reachable_stroke_m)
+    assert any("dead time" in x for x in m.not_represented)      # rig B's 50 ms start value
+    assert p.extra["labels"]["thesis_gains"] is False
+    emp = tmp_path / "emp.toml"
+    emp.write_text(RIG_B.read_text().replace("[valves]\n", '[valves]\nlaw = "empirical"\n'))
+    with pytest.raises(ConfigError, match="valves.law"):
+        rig_plant_mapping(emp)
 
 
 def _pamtune(*args, cwd):
@@ -166,10 +200,26 @@ def test_cli_fit_then_tune_rig_a_end_to_end(tmp_path):
     assert out["fitted_rig"]["projection"]["rms_m"] < 0.003
 
 
+@need_real
+def test_cli_fit_then_tune_rig_b_says_the_fit_is_not_trusted(tmp_path):
+    aarl = REAL / "aarl_muscle_sensory_S001P001.TXT"
+    fitted = tmp_path / "fitted_b.toml"
+    r = _pamtune("fit", "dynamic", aarl, "--config", RIG_B, "--part", "phase:fill", "--starts", "1", "--out", fitted,
+                 cwd=tmp_path)
+    assert r.returncode == 3                                   # rig B's fill cannot tell everything
+    r = _pamtune("tune", fitted, "--budget", "30", "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["fitted_rig"]["plant"] == "pam-valves" and out["fitted_rig"]["fit_trusted"] is False
+    assert out["bounds"] == {"kp": [0.0, 5000.0], "ki": [0.0, 4000.0], "kd": [0.0, 20.0]} and out["thesis"] == []
+    r = _pamtune("tune", fitted, "--budget", "30", cwd=tmp_path)
+    assert "NOT trusted" in r.stdout
+
+
 def test_cli_errors_are_one_line(tmp_path):
     r = _pamtune("simulate", _gaylord_rig(tmp_path), "--setpoint", "0.5", cwd=tmp_path)
     assert r.returncode == 2 and "Traceback" not in r.stderr and "--setpoint" in r.stderr
-    r = _pamtune("tune", RIG_B, "--budget", "5", cwd=tmp_path)
+    r = _pamtune("tune", _pressure_rig(tmp_path), "--budget", "5", cwd=tmp_path)
     assert r.returncode == 2 and "Traceback" not in r.stderr and "plant.drive" in r.stderr
     r = _pamtune("tune", _gaylord_rig(tmp_path), "--budget", "5", "--noise", "0.001", cwd=tmp_path)
     assert r.returncode == 2 and "Traceback" not in r.stderr and "--noise" in r.stderr

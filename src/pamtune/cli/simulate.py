@@ -112,6 +112,9 @@ def run(args: argparse.Namespace) -> int:
     if args.setpoint is not None:
         kw["setpoint"] = args.setpoint
     check_setpoint(params, args.setpoint, "--setpoint" if args.setpoint is not None else "scenario.setpoint")
+    if "fitted_rig" in params.extra and args.setpoint is not None:   # a fitted rig: within its stroke
+        from ..rigs.to_plant import check_rig_setpoint, rig_plant_mapping
+        check_rig_setpoint(rig_plant_mapping(args.config), args.setpoint, "--setpoint")
     if isinstance(params, PlantParams):   # the compiled harness (pamtune.plants)
         from ..errors import ConfigError
         from ..plants import simulate as plant_simulate
@@ -120,9 +123,6 @@ def run(args: argparse.Namespace) -> int:
             if val is not None:
                 raise ConfigError(flag, val, f"not used with plant {params.plant.name!r} (the classic thesis-table1/"
                                   "thesis-arm sets only)")
-        if "fitted_rig" in params.extra and args.setpoint is not None:
-            from ..rigs.to_plant import check_rig_setpoint, rig_plant_mapping
-            check_rig_setpoint(rig_plant_mapping(args.config), args.setpoint, "--setpoint")
         res = plant_simulate(params, kp=args.kp, ki=args.ki, kd=args.kd, duration_s=args.duration, dt_s=args.dt,
                              method=args.method, inputs={"scenario.setpoint": args.setpoint} if kw else None)
     else:

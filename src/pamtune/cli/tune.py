@@ -230,7 +230,7 @@ def run(args: argparse.Namespace) -> int:
     progress = not args.json and not args.no_progress and sys.stderr.isatty()
     res = study.run(progress=progress)
     out = res.to_dict()
-    rig_map = params.extra.get("fitted_rig") if isinstance(params, PlantParams) else None
+    rig_map = (getattr(params, "extra", None) or {}).get("fitted_rig")
     if rig_map:
         out["fitted_rig"] = rig_map
     if s["out"]:
@@ -259,8 +259,10 @@ def run(args: argparse.Namespace) -> int:
         pr = rig_map.get("projection") or {}
         print(f"plant: fitted rig {rig_map['rig']} as {rig_map['plant']} (pamtune.rigs.to_plant)"
               + (f"; static stroke of the projected muscle off by {1e3 * pr['rms_m']:.2f} mm rms" if pr else ""))
-        for line in rig_map.get("not_represented", []):
-            print(f"  not represented: {line}")
+        for line in rig_map.get("notes", []) + [f"not represented: {x}" for x in rig_map.get("not_represented", [])]:
+            print(f"  {line}")
+        if rig_map.get("fit_trusted") is False:
+            print("  the fit was NOT trusted: " + "; ".join(rig_map.get("fit_problems", [])))
     if s["out"]:
         print(f"report: {out['report'].get('summary')}")
     return 0

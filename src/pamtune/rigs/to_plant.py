@@ -26,7 +26,18 @@ replays recorded inputs); tuning needs the compiled closed-loop plants of :mod:`
     * the controller, set-point, scenario, numerics, ``[labels]`` and ``[tuning]`` bounds are the
       set's; the set-point is checked against the rig's stroke at the regulator's saturation.
 
-``[plant] drive = "valves"`` (rig B) and ``"pressure"`` are not mapped (a ConfigError says so).
+``[plant] drive = "valves"`` (rig B)
+    plant ``pam-valves`` (classic schema, set ``thesis-table1``) for an ISO 6358 rig with a Gaylord
+    muscle: geometry, braid stiffness, supply, the fill valve's conductance and critical ratio
+    (pam-valves uses one conductance for both valves), gas constants copied; the hanging load and
+    spring become the mass-spring load (the rig's spring is zero at the rest length, pam-valves'
+    at the initial length: the weight is the load at the vented equilibrium, which is the initial
+    length); the inertia is not identified (mass = weight / g). Not represented: an exhaust ratio
+    other than 1, a valve dead time (pam-valves has a first-order lag), a dead volume, hysteresis,
+    creep; the PWM frequency is not in the recording (the set's is used). The set's set-point is
+    kept when reachable at the supply pressure, else half the reachable stroke.
+
+``"pressure"`` (a replayed measured pressure: nothing to actuate) is not mapped (ConfigError).
 
 >>> m = rig_plant_mapping("fitted_a.toml")
 >>> m.params            # a PlantParams of hysteretic-muscle
@@ -173,9 +184,11 @@ def rig_plant_mapping(rig: Rig | str | Path, base: str | None = None) -> PlantMa
 
     r = load_rig(rig) if not isinstance(rig, Rig) else rig
     src = r.path
+    if r.drive == "valves":
+        return _map_valves(r, base or "thesis-table1")
     if r.drive != "regulator":
-        raise ConfigError("plant.drive", r.drive, "'regulator' (a fitted rig is tunable when a proportional regulator "
-                          "drives it, rig A; the valve-pair mapping onto pam-valves is not built)", src)
+        raise ConfigError("plant.drive", r.drive, "'regulator' or 'valves' (a rig whose measured pressure is replayed "
+                          "has no actuator to tune)", src)
     hyst = r.hysteresis == "prandtl-ishlinskii" and r.get("hysteresis.radius_pa") > 0.0
     if base is None:
         base = "hysteretic-dmsp10" if hyst else "regulator-dmsp10"
@@ -231,14 +244,7 @@ def rig_plant_mapping(rig: Rig | str | Path, base: str | None = None) -> PlantMa
         not_rep.append("dead volume: the regulator's fitted lags already include the chamber")
     kept = {k: float(bset[k]) for k in ("muscle.damping_n_s_per_m", "load.damping_n_s_per_m")}
     fitted = r.fitted or {}
-    problems = list(fitted.get("problems", []) or [])
-    trusted = fitted.get("trusted")
-    if trusted is None and fitted:
-        verd = fitted.get("verdicts", {}) or {}
-        bad = [f"{k}: {v}" for k, v in verd.items() if "not identifiable" in str(v)]
-        bad += [f"{s} nrmse {100 * e.get('nrmse', 0):.1f} %" for s, e in (fitted.get("signals", {}) or {}).items()
-                if not e.get("nrmse", 0.0) <= 0.10]
-        problems, trusted = bad, not bad
+    trusted, problems = _fit_verdict(r)
     name = Path(src).stem if src else r.name
     extra = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in bset.extra.items()}
     extra.setdefault("labels", {})
@@ -257,6 +263,108 @@ def rig_plant_mapping(rig: Rig | str | Path, base: str | None = None) -> PlantMa
                             params["muscle.braid_stiffness_n_per_m"])
     m.reachable_stroke_m = float(le[0] - le[1])
     params.extra["fitted_rig"] = m.to_dict()   # (PlantParams copies its extra: set it on the set itself)
+    return m
+
+
+def _fit_verdict(r: Rig) -> tuple[bool | None, list[str]]:
+    fitted = r.fitted or {}
+    problems = list(fitted.get("problems", []) or [])
+    trusted = fitted.get("trusted")
+    if trusted is None and fitted:
+        verd = fitted.get("verdicts", {}) or {}
+        problems = [f"{k}: {v}" for k, v in verd.items() if "not identifiable" in str(v)]
+        problems += [f"{s} nrmse {100 * e.get('nrmse', 0):.1f} %" for s, e in (fitted.get("signals", {}) or {}).items()
+                     if not e.get("nrmse", 0.0) <= 0.10]
+        trusted = not problems
+    return trusted, problems
+
+
+def _map_valves(r: Rig, base: str) -> PlantMapping:
+    """A valve-pair rig (rig B) onto the ``pam-valves`` plant of the classic schema (set ``base``,
+    default ``thesis-table1``: its controller, scenario, numerics and tuning box)."""
+    from ..params import ParameterSet, load_params
+    from .simulate import equilibrium_table
+
+    src = r.path
+    bset = load_params(base)
+    if bset["load.type"] != "mass_spring":
+        raise ConfigError("base", base, "a set of the pam-valves plant with load.type = 'mass_spring'")
+    if r.valve_law != "iso6358":
+        raise ConfigError("valves.law", r.valve_law, "'iso6358' (a rig with the empirical valve law is not mapped onto "
+                          "pam-valves: its pressure scale differs)", src)
+    if r.model != "gaylord":
+        raise ConfigError("muscle.model", r.model, "'gaylord' (pam-valves simulates the Gaylord + braid muscle)", src)
+    l0, L, n = r.geometry()
+    kb = r.get("muscle.braid_stiffness_n_per_m")
+    W, kl = r.get("load.force_n"), r.get("load.stiffness_n_per_m")
+    g = float(bset["load.gravity_m_per_s2"])
+    # at rest (vented) the braid holds the load: l_init - l0 = W / (k_b + k_l)
+    l_init = l0 + W / (kb + kl) if kb + kl > 0 else l0
+    weight = W + kl * (l0 - l_init)            # the rig's spring is zero at l0, pam-valves' at the initial length
+    if not weight > 0.0:
+        raise ConfigError("load.force_n", W, "a positive hanging load [N] (pam-valves lifts a mass)", src)
+    copied: dict[str, dict[str, Any]] = {}
+    vals: dict[str, Any] = {}
+
+    def put(key: str, value: Any, frm: str) -> None:
+        vals[key] = value
+        copied[key] = {"value": value, "from": frm}
+
+    put("muscle.rest_length_m", l0, "muscle.rest_length_m")
+    put("muscle.thread_length_m", L, "muscle geometry (thread length)")
+    put("muscle.turns", n, "muscle geometry (turns)")
+    put("muscle.braid_stiffness_n_per_m", kb, "muscle.braid_stiffness_n_per_m")
+    put("muscle.initial_length_m", l_init, "vented equilibrium: rest length + load / (braid + spring stiffness)")
+    put("load.mass_kg", weight / g, f"load at the vented length / {g:g} m/s^2 (inertia not identified)")
+    put("load.spring_n_per_m", kl, "load.stiffness_n_per_m")
+    put("load.initial_position_m", 0.0, "stroke counted from the vented equilibrium")
+    put("supply.gauge_pressure_pa", r.get("valves.supply_pressure_pa"), "valves.supply_pressure_pa")
+    put("valve.law", "iso6358", "valves.law")
+    put("valve.sonic_conductance_m3_per_s_pa", r.get("valves.fill_conductance_m3_per_s_pa"),
+        "valves.fill_conductance_m3_per_s_pa (both valves)")
+    put("valve.critical_pressure_ratio", r.get("valves.critical_pressure_ratio"), "valves.critical_pressure_ratio")
+    put("gas.temperature_k", r.get("gas.temperature_k"), "gas.temperature_k")
+    put("gas.atmospheric_pressure_pa", r.get("gas.atmosphere_pa"), "gas.atmosphere_pa")
+    put("gas.initial_pressure_pa", r.get("gas.atmosphere_pa"), "vented at the start")
+    not_rep: list[str] = []
+    ratio = r.get("valves.exhaust_conductance_ratio")
+    if ratio != 1.0:
+        not_rep.append(f"exhaust conductance ratio {ratio:.3g}: pam-valves has one conductance for both valves (the fill's)")
+    if r.get("valves.dead_time_s") > 1e-3:
+        not_rep.append(f"valve dead time {r.get('valves.dead_time_s'):.3g} s: pam-valves has a first-order valve lag "
+                       f"(the set's {float(bset['valve.switching_time_s']):g} s) and no dead time")
+    if r.get("muscle.dead_volume_m3") != 0.0:
+        not_rep.append(f"dead volume {r.get('muscle.dead_volume_m3'):.3g} m^3: pam-valves' chamber is the muscle only")
+    if r.hysteresis != "none" and r.get("hysteresis.radius_pa") > 0.0:
+        not_rep.append(f"hysteresis (radius {r.get('hysteresis.radius_pa'):.4g} Pa): pam-valves has none")
+    if r.get("creep.up_fraction") > 0.0 or r.get("creep.down_fraction") > 0.0:
+        not_rep.append("stroke creep: pam-valves has none")
+    not_rep.append(f"PWM frequency: not in the recording (duty-averaged replay); the set's "
+                   f"{float(bset['pwm.frequency_hz']):g} Hz is used")
+    kept = {k: float(bset[k]) for k in ("muscle.damping_n_s_per_m", "pwm.frequency_hz", "valve.switching_time_s")}
+    trusted, problems = _fit_verdict(r)
+    # reachable stroke: the quasi-static equilibrium at the supply pressure (the rig's own equation)
+    ps = r.get("valves.supply_pressure_pa")
+    pg, lg = equilibrium_table(r, ps, 60)
+    reach = float(lg[0] - lg[-1])
+    sp = float(bset["scenario.setpoint"])
+    notes = []
+    if not 0.0 < sp < reach:
+        sp = 0.5 * reach
+        put("scenario.setpoint", sp, f"half the stroke at the supply pressure ({1e3 * reach:.3g} mm): the set's "
+            f"{1e3 * float(bset['scenario.setpoint']):g} mm is out of reach")
+        notes.append(copied["scenario.setpoint"]["from"])
+    name = Path(src).stem if src else r.name
+    extra = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in bset.extra.items()}
+    extra["labels"] = {**dict(extra.get("labels", {})), "system": f"the fitted rig {r.name} ({name}) as plant pam-valves",
+                       "thesis_gains": False}
+    fitted = r.fitted or {}
+    extra["meta"] = {**dict(extra.get("meta", {})),
+                     "description": f"fitted rig {r.name} from {fitted.get('recording', '?')} ({fitted.get('part', '?')}) "
+                                    "mapped onto pam-valves (pamtune.rigs.to_plant)"}
+    params = ParameterSet({**{k: bset[k] for k in bset}, **vals}, name=name, extra=extra, source=src)
+    m = PlantMapping(params, "pam-valves", base, r.name, src, copied, {}, not_rep, kept, trusted, problems, reach)
+    params.extra["fitted_rig"] = {**m.to_dict(), "notes": notes}
     return m
 
 
