@@ -112,7 +112,7 @@ def test_sigkill_mid_study_then_resume_loses_and_repeats_nothing(tmp_path, cli_a
     (["--budget", "ten"], "--budget"),
     (["--objective", "nope"], "--objective"),
     (["--optimizer", "nope"], "--optimizer"),
-    (["--option", "no_such=1"], "option swoa.no_such"),
+    (["--optimizer", "swoa", "--option", "no_such=1"], "option swoa.no_such"),
     (["--jitter", "2"], "--jitter"),
 ])
 def test_cli_errors_name_field_value_and_allowed(extra, field, cli_available):

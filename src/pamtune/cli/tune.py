@@ -248,6 +248,10 @@ def run(args: argparse.Namespace) -> int:
           f"({res.n_replayed} replayed, {res.n_evaluated} new, {out['failed']} failed) in {res.wall_s:.2f} s")
     print(f"recommended ({res.recommendation_rule}): {g}")
     print(f"  noise-free {res.objective} = {out['noise_free_objective']}{ou}")
+    dep = out.get("deployed_objective")
+    if dep:  # what the user gets with the noise in the loop (issue 14)
+        print(f"  deployed (noise in the loop, mean over {dep['k']} fresh realisations) {res.objective} = "
+              f"{dep['mean']:.6g}{ou} [95 % CI {dep['ci'][0]:.6g}, {dep['ci'][1]:.6g}]")
     bo = res.best_observed
     if bo["gains"]:
         print("best observed: " + ", ".join(f"{k} = {v:.6g}" for k, v in bo["gains"].items())
