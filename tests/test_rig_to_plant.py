@@ -155,6 +155,7 @@ def test_valve_rig_maps_onto_pam_valves(tmp_path):
     assert 0.0 < p["scenario.setpoint"] < m.reachable_stroke_m < 0.02
     assert p["scenario.setpoint"] == pytest.approx(0.5 * m.reachable_stroke_m)
     assert any("dead time" in x for x in m.not_represented)      # rig B's 50 ms start value
+    assert any("no [fitted] table" in x for x in m.notes)         # an unfitted description says so
     assert p.extra["labels"]["thesis_gains"] is False
     emp = tmp_path / "emp.toml"
     emp.write_text(RIG_B.read_text().replace("[valves]\n", '[valves]\nlaw = "empirical"\n'))

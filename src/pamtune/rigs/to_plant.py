@@ -98,12 +98,13 @@ class PlantMapping:
     trusted: bool | None = None
     problems: list[str] = field(default_factory=list)
     reachable_stroke_m: float = math.nan
+    notes: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {"rig": self.rig_name, "fitted_rig_file": self.source, "plant": self.plant, "base_set": self.base,
                 "copied": self.copied, "projection": self.projection, "not_represented": self.not_represented,
                 "kept_from_set": self.kept, "fit_trusted": self.trusted, "fit_problems": self.problems,
-                "reachable_stroke_m": self.reachable_stroke_m}
+                "reachable_stroke_m": self.reachable_stroke_m, "notes": self.notes}
 
     def lines(self) -> list[str]:
         """Human-readable summary (one item per line)."""
@@ -254,7 +255,8 @@ def rig_plant_mapping(rig: Rig | str | Path, base: str | None = None) -> PlantMa
                      "description": f"fitted rig {r.name} from {fitted.get('recording', '?')} ({fitted.get('part', '?')}) "
                                     f"mapped onto {plant.name} (pamtune.rigs.to_plant)"}
     params = pl.PlantParams(plant, {**{k: bset[k] for k in bset}, **vals}, name=name, extra=extra, source=src)
-    m = PlantMapping(params, plant.name, base, r.name, src, copied, projection, not_rep, kept, trusted, problems)
+    m = PlantMapping(params, plant.name, base, r.name, src, copied, projection, not_rep, kept, trusted, problems,
+                     notes=_unfitted_note(r))
     # the set-point must be reachable: the stroke at the regulator's saturation (rising branch)
     from ..plants.regulator import equilibrium_length
 
@@ -264,6 +266,11 @@ def rig_plant_mapping(rig: Rig | str | Path, base: str | None = None) -> PlantMa
     m.reachable_stroke_m = float(le[0] - le[1])
     params.extra["fitted_rig"] = m.to_dict()   # (PlantParams copies its extra: set it on the set itself)
     return m
+
+
+def _unfitted_note(r: Rig) -> list[str]:
+    return [] if r.fitted else ["this rig file has no [fitted] table (not the --out of `pamtune fit dynamic`): "
+                                "its start values are used as they are"]
 
 
 def _fit_verdict(r: Rig) -> tuple[bool | None, list[str]]:
@@ -363,8 +370,9 @@ def _map_valves(r: Rig, base: str) -> PlantMapping:
                      "description": f"fitted rig {r.name} from {fitted.get('recording', '?')} ({fitted.get('part', '?')}) "
                                     "mapped onto pam-valves (pamtune.rigs.to_plant)"}
     params = ParameterSet({**{k: bset[k] for k in bset}, **vals}, name=name, extra=extra, source=src)
-    m = PlantMapping(params, "pam-valves", base, r.name, src, copied, {}, not_rep, kept, trusted, problems, reach)
-    params.extra["fitted_rig"] = {**m.to_dict(), "notes": notes}
+    m = PlantMapping(params, "pam-valves", base, r.name, src, copied, {}, not_rep, kept, trusted, problems, reach,
+                     notes + _unfitted_note(r))
+    params.extra["fitted_rig"] = m.to_dict()
     return m
 
 
