@@ -25,7 +25,6 @@ Development and measurements: docs/optimizers.md ("The default tuner").
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
