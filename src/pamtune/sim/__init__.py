@@ -210,8 +210,8 @@ def simulate_batch(params: ParameterSet | str | Mapping[str, Any] = "thesis-tabl
     record : bool or int
         Keep trajectories: True records every 10 steps (1 ms at dt = 1e-4), an int sets the
         decimation.
-    backend : {"numba", "reference"}, optional
-        Default ``$PAMTUNE_BACKEND`` or ``"numba"``.
+    backend : {"harness", "numba", "reference"}, optional
+        Default ``$PAMTUNE_BACKEND`` or ``"harness"`` (see :mod:`pamtune.sim.backends`).
     threads : int, optional
         Threads for the numba backend (default all cores).
     seed : int, optional
