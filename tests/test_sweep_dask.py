@@ -72,7 +72,8 @@ def test_closed_scheduler_port_fails_at_once(p, tmp_path):
     r = subprocess.run([sys.executable, "-m", "pamtune", "sweep", "thesis-table1", "--grid", "kp=0:1000:500,kd=1",
                         "--out", str(out), "--scheduler", f"tcp://127.0.0.1:{port}"],
                        capture_output=True, text=True, timeout=240)
-    assert r.returncode == 2 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    lines = [ln for ln in r.stderr.strip().splitlines() if not ln.startswith("pamtune: compiling")]
+    assert r.returncode == 2 and "Traceback" not in r.stderr and len(lines) == 1
     assert f"connection refused at 127.0.0.1:{port}" in r.stderr and "dask scheduler" in r.stderr
     assert not out.exists()
 

@@ -135,7 +135,9 @@ def test_cli_plot_and_repair_on_a_damaged_store(ref, tmp_path):
     run = lambda *a: subprocess.run([sys.executable, "-m", "pamtune", *a], capture_output=True, text=True,
                                     timeout=240)
     r = run("plot", str(out), "--out", str(tmp_path / "m.png"))
-    assert r.returncode == 2 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    # one line (besides a "pamtune: compiling ..." note when the kernel cache is cold)
+    lines = [ln for ln in r.stderr.strip().splitlines() if not ln.startswith("pamtune: compiling")]
+    assert r.returncode == 2 and "Traceback" not in r.stderr and len(lines) == 1
     assert "damaged chunk" in r.stderr and "--repair" in r.stderr
     r = run("sweep", "--repair", "--out", str(out), "--json")
     assert r.returncode == 0, r.stderr

@@ -22,7 +22,8 @@ def _pamtune(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
 
 
 def _one_clean_line(r: subprocess.CompletedProcess) -> bool:
-    return "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    lines = [ln for ln in r.stderr.strip().splitlines() if not ln.startswith("pamtune: compiling")]
+    return "Traceback" not in r.stderr and len(lines) == 1
 
 
 def _sweep(out: Path, *extra: str) -> subprocess.CompletedProcess:
