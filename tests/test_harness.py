@@ -243,3 +243,18 @@ def test_harness_backend_of_the_classic_api():
     b = pamtune.simulate_batch("thesis-table1", duration_s=0.1, record=20, backend="numba", **GAINS)
     assert np.max(_rel(a.data, b.data)) < 1e-9
     np.testing.assert_allclose(a.trajectories, b.trajectories, rtol=1e-9, atol=1e-9)
+
+
+def test_cache_key_covers_the_plant_sources_and_the_configuration(tmp_path):
+    f = tmp_path / "plant.py"
+    f.write_text("def rhs(x):\n    return -x,\n")
+    d1 = H._library_digest([f])
+    f.write_text("def rhs(x):\n    return -2.0 * x,\n")
+    assert H._library_digest([f]) != d1                        # an edited plant is never served stale code
+    assert H._library_digest([]) == H._library_digest([])
+    # each configuration is its own generated file, named by its digest
+    pl.simulate_batch("thesis-table1", duration_s=0.001)
+    pl.simulate_batch("thesis-table1", duration_s=0.001, method="rk4")
+    mine = [c for c in H._COMPILED.values() if c.key[0] == id(pl.get("pam-valves"))]
+    assert len({c.path for c in mine}) == len(mine) >= 2
+    assert all(c.path.exists() and c.path.parent == H.cache_dir() for c in mine)
