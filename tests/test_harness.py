@@ -258,3 +258,19 @@ def test_cache_key_covers_the_plant_sources_and_the_configuration(tmp_path):
     mine = [c for c in H._COMPILED.values() if c.key[0] == id(pl.get("pam-valves"))]
     assert len({c.path for c in mine}) == len(mine) >= 2
     assert all(c.path.exists() and c.path.parent == H.cache_dir() for c in mine)
+
+
+def test_plant_config_file_with_a_base_set(tmp_path):
+    f = tmp_path / "rig.toml"
+    f.write_text('base = "hysteretic-dmsp10"\n[load]\nmass_kg = 20.0\n[regulator]\nup_dead_time_s = 0.03\n')
+    p = pl.load(f)
+    assert p.plant is pl.get("hysteretic-muscle") and p.name == "rig"
+    assert p["load.mass_kg"] == 20.0 and p["regulator.up_dead_time_s"] == 0.03
+    assert p["regulator.down_dead_time_s"] == pl.load("hysteretic-dmsp10")["regulator.down_dead_time_s"]
+    assert "description" in p.extra["meta"]
+    f.write_text('base = "thesis-table1"\nplant = "regulator-muscle"\n')
+    with pytest.raises(ConfigError, match="base"):
+        pl.load(f)
+    f.write_text('plant = "regulator-muscle"\n[regulator]\nno_such = 1.0\n')
+    with pytest.raises(ConfigError, match="regulator.no_such"):
+        pl.load(f)

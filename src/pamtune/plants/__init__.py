@@ -157,12 +157,17 @@ def load(name_or_path: str | Path | PlantParams | Any, overrides: Mapping[str, A
         return load_params(text, overrides)
     else:
         pl = get(pname)
-    p = params_from_toml(pl, doc, name=label, source=source)
     if base is not None and base in sets and base != label:
         b = load(base)
-        own = {k: p[k] for k in p if p[k] != pl.field_by_key[k].default}
-        p = b.replace(own)
-        p.name, p.source = label, source
+        if not isinstance(b, PlantParams) or b.plant is not pl:
+            raise ConfigError("base", base, f"a parameter set of plant {pl.name!r}", source)
+        # the file's own values (every one it states, even one equal to the default) over the base's
+        explicit = {f"{sec}.{k}": v for sec, tab in doc.items() if isinstance(tab, dict)
+                    and sec in {f.section for f in pl.fields} for k, v in tab.items()}
+        p = PlantParams(pl, {**dict(b), **explicit}, name=label, source=source,
+                        extra={**b.extra, **params_from_toml(pl, doc, name=label, source=source).extra})
+    else:
+        p = params_from_toml(pl, doc, name=label, source=source)
     return p.replace(dict(overrides)) if overrides else p
 
 
