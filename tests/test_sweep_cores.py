@@ -47,3 +47,11 @@ def test_parallel_chunks_give_the_serial_array(p, tmp_path):
     np.testing.assert_array_equal(ma.values, mb.values)
     np.testing.assert_array_equal(ma.status, mb.status)
     np.testing.assert_array_equal(ma.metrics["t98"], mb.metrics["t98"])
+
+
+def test_progress_lines_without_a_terminal(p, tmp_path):
+    said: list[str] = []
+    run_sweep(p, SweepSettings(parse_grid("kp=0:1000:100,ki=0;300,kd=1"), chunk=2), str(tmp_path / "l.zarr"),
+              progress="log", say=said.append)
+    assert said[0].startswith("sweep: 11 of 11 chunks to compute (22 simulations")
+    assert said[-1].startswith("sweep: chunks 11/11, 22/22 simulations") and "left" in said[-1]

@@ -79,7 +79,9 @@ def run(args: argparse.Namespace) -> int:
                                  cap=args.cap, chunk=args.chunk, scheduler=args.scheduler, workers=workers,
                                  threads=threads, backend=args.backend, seed=args.seed, force=args.force,
                                  robust=True if args.robust else None)
-    progress = not args.json and sys.stderr.isatty() or bool(os.environ.get("PAMTUNE_PROGRESS"))
+    # a bar on a terminal; lines on stderr every 30 s otherwise (a log, a batch job); nothing with --json
+    progress: bool | str = "bar" if (not args.json and sys.stderr.isatty() or os.environ.get("PAMTUNE_PROGRESS")) \
+        else (False if args.json else "log")
     summ = run_sweep(params, s, args.out, overwrite=args.overwrite, progress=progress, max_chunks=args.max_chunks)
     d = summ.to_dict()
     d["load_average"] = list(os.getloadavg())

@@ -172,6 +172,8 @@ def evaluate_chunk_timed(config: Mapping[str, Any], chunk_spec: Mapping[str, Any
                  "finished": time.time()}
 
 
+#: Interval of the progress lines of ``progress="log"`` [s].
+LOG_EVERY_S = 30.0
 #: Time per chunk that is not simulation (packing, objective, store write, scheduling) [s]; the
 #: chunking weighs it against the tail of idle slots at the end of a sweep.
 CHUNK_OVERHEAD_S = 0.02
@@ -420,7 +422,7 @@ def _make_cluster(cluster: Mapping[str, Any], workers: int | None):
 
 
 def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwrite: bool = False,
-              progress: bool = True, on_chunk: Callable[[tuple[int, ...]], None] | None = None,
+              progress: bool | str = True, on_chunk: Callable[[tuple[int, ...]], None] | None = None,
               max_chunks: int | None = None, verify: bool = True,
               say: Callable[[str], None] | None = None) -> SweepSummary:
     """Run (or resume) a sweep into the Zarr store ``out``.
@@ -436,8 +438,10 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
         whose ``done`` flag is unset are computed.
     overwrite : bool
         Replace an existing store of a different sweep instead of raising.
-    progress : bool
-        Show a tqdm bar on stderr (chunks, simulations per second, time left).
+    progress : bool or {"bar", "log"}
+        True or ``"bar"``: a tqdm bar on stderr (chunks, simulations per second, time left);
+        ``"log"``: a line through ``say`` about every :data:`LOG_EVERY_S` seconds with the same
+        figures (for logs and batch jobs without a terminal); False: nothing.
     on_chunk : callable, optional
         Called with each chunk index after it was written (tests, monitoring).
     max_chunks : int, optional
@@ -490,15 +494,20 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
     before = int(done.sum())
     n_sims = sum(int(np.prod([s.stop - s.start for s in sl])) for _, sl in todo)
     from tqdm.auto import tqdm
-    bar = tqdm(total=n_sims, unit="sim", unit_scale=True, desc="sweep", disable=not progress, smoothing=0.1,
+    log_lines = progress == "log"
+    bar = tqdm(total=n_sims, unit="sim", unit_scale=True, desc="sweep", disable=progress in (False, None, "log"),
+               smoothing=0.1,
                dynamic_ncols=True)
     bar.set_postfix_str(f"chunks {before}/{n_chunks}")
+    if log_lines:
+        say(f"sweep: {len(todo)} of {n_chunks} chunks to compute ({n_sims} simulations; {before} done before)")
     finished = before
     compute_s = 0.0
     if todo and not (settings.scheduler or settings.cluster):
         _warm_kernel(config)
     t0 = time.perf_counter()
     t_chunks = [t0]        # when the first chunk was handed out (after a cluster's start-up)
+    done_sims, last_log = [0], [t0]
     run_id = st.begin_run(mode="dask" if (settings.scheduler or settings.cluster) else "in-process")
 
     def commit(idx, sl, data, info):
@@ -506,8 +515,19 @@ def run_sweep(params: ParameterSet, settings: SweepSettings, out: str, *, overwr
         st.write_chunk(idx, sl, data, info)
         finished += 1
         compute_s += info["seconds"]
-        bar.update(int(np.prod([s.stop - s.start for s in sl])))
+        k = int(np.prod([s.stop - s.start for s in sl]))
+        bar.update(k)
         bar.set_postfix_str(f"chunks {finished}/{n_chunks}")
+        if log_lines:
+            done_sims[0] += k
+            now = time.perf_counter()
+            if now - last_log[0] >= LOG_EVERY_S or finished == before + len(todo):
+                last_log[0] = now
+                el = now - t0
+                rate = done_sims[0] / el if el > 0 else float("nan")
+                left = (n_sims - done_sims[0]) / rate if rate > 0 else float("nan")
+                say(f"sweep: chunks {finished}/{n_chunks}, {done_sims[0]}/{n_sims} simulations, {rate:.0f} sim/s, "
+                    f"{el:.0f} s elapsed, about {left:.0f} s left")
         if on_chunk is not None:
             on_chunk(idx)
 
