@@ -274,3 +274,12 @@ def test_plant_config_file_with_a_base_set(tmp_path):
     f.write_text('plant = "regulator-muscle"\n[regulator]\nno_such = 1.0\n')
     with pytest.raises(ConfigError, match="regulator.no_such"):
         pl.load(f)
+
+
+@pytest.mark.parametrize("name", ["regulator", "hysteresis", "antagonistic_pair"])
+def test_example_configs_of_the_plants(name):
+    from pathlib import Path
+    cfg = Path(__file__).resolve().parents[1] / "examples" / name / "config.toml"
+    p = pl.load(cfg)
+    r = pl.simulate(p, duration_s=0.5)
+    assert r.status == "ok" and r.metrics["iae"] > 0 and len(r.signals["t"]) > 10
