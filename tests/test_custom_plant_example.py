@@ -65,3 +65,20 @@ def test_example_script_runs_outside_the_package():
     assert out.returncode == 0, out.stderr[-2000:]
     assert "64 instances" in out.stdout and "tuned gains" in out.stdout
     assert not any(f.name.startswith("cylinder") for f in (Path(pl.__file__).parent).rglob("*"))
+
+
+def test_registering_a_user_plant_first_keeps_the_shipped_plants():
+    # a fresh interpreter that registers its own plant before asking for any shipped one
+    code = ("import pamtune.plants as pl, pamtune.plants.protocol as pr\n"
+            "import runpy, pathlib\n"
+            "mod = runpy.run_path(str(pathlib.Path('examples/custom_plant/cylinder.py')))\n"
+            "pl.register(mod['PLANT'])\n"
+            "print(sorted(pl.available()))\n")
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, timeout=120)
+    assert res.returncode == 0, res.stderr
+    names = eval(res.stdout.strip().splitlines()[-1])
+    assert "cylinder" in names and "pam-valves" in names and "antagonistic-pair" in names

@@ -45,17 +45,18 @@ def register(plant: Plant) -> Plant:
     return plant
 
 
+_SHIPPED_LOADED = False
+
+
 def _load_shipped() -> None:
-    if _REGISTRY:
+    """Register the shipped plants once (also when a user registered their own plant first)."""
+    global _SHIPPED_LOADED
+    if _SHIPPED_LOADED:
         return
-    from . import valves
-    register(valves.PLANT)
-    for mod in ("regulator", "hysteretic", "pair"):
-        try:
-            m = __import__(f"{__name__}.{mod}", fromlist=["PLANT"])
-        except ImportError:  # pragma: no cover - a plant module not written yet
-            continue
-        register(m.PLANT)
+    from . import hysteretic, pair, regulator, valves
+    for mod in (valves, regulator, hysteretic, pair):
+        _REGISTRY.setdefault(mod.PLANT.name, mod.PLANT)
+    _SHIPPED_LOADED = True
 
 
 def available() -> list[str]:
