@@ -124,11 +124,12 @@ QUICK_SEEDS, FULL_SEEDS = 10, 20
 
 _NOISY_EPILOG = """\
 protocols (measured on the 2-core development machine, AMD EPYC, AVX2):
-  default  every fast optimiser (13; no Bayesian optimisation), J1 and J2, budgets 100 and 500,
-           10 seeds: 520 runs, 205 CPU-seconds: about 3.5 min on an idle core, 14.5 min
-           measured with 2 cores shared at load 10; fast runs first, progress and ETA on stderr
+  default  every fast optimiser (no Bayesian optimisation), J1 and J2, budgets 100 and 500,
+           10 seeds: with the 13 of the measurement 520 runs, 205 CPU-seconds: about 3.5 min on
+           an idle core, 14.5 min with 2 cores shared at load 10; fast runs first, progress and
+           ETA on stderr
   --full   the thesis's Tables 4-5 protocol: every optimiser with 20 seeds, plus the Bayesian
-           peers (skopt, optuna-gp, botorch) on 3 seeds: 1 076 runs, many hours (one skopt run
+           peers (skopt, optuna-gp, botorch, smac) on 3 seeds: about 1 100 runs, many hours (one skopt run
            of 100 evaluations alone: 171 CPU-s, 8 min at load 7); resumable with --out DIR
 
 examples:

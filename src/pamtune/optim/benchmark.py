@@ -36,9 +36,10 @@ __all__ = ["Problem", "PROBLEMS", "j1", "j2", "true_minimum", "run_one", "run_be
            "summarise", "markdown_table", "plot_regret", "SLOW_ALGORITHMS", "checkpoints_for", "RunClock", "plan_runs",
            "format_duration"]
 
-#: Algorithms whose cost per evaluation is seconds (Bayesian optimisation): fewer seeds, run last,
-#: and left out of the default (quick) protocol of ``pamtune benchmark noisy``.
-SLOW_ALGORITHMS = ("skopt", "optuna-gp", "botorch")
+#: Algorithms whose cost per evaluation is a tenth of a second or more (Bayesian optimisation, SMAC's
+#: random forest: 22 CPU-s for 100 evaluations): fewer seeds, run last, and left out of the default
+#: (quick) protocol of ``pamtune benchmark noisy``. A new optimiser of that class belongs here.
+SLOW_ALGORITHMS = ("skopt", "optuna-gp", "botorch", "smac")
 #: Prior run time per evaluation [s] for the ETA before an algorithm's first run finished (measured
 #: on the 2-core development machine at load ~6; the ETA then uses the observed times). Fast
 #: algorithms cost about linearly in the budget, Bayesian optimisation about quadratically.
