@@ -25,8 +25,11 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, help="Zarr store directory (created, or resumed if it holds this sweep)")
     p.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT, or 'local' for a LocalCluster of "
                                        "--workers processes (default: in-process on all local cores)")
-    p.add_argument("--chunk", type=int, help="grid points per chunk (default: about 2e8 instance-steps)")
-    p.add_argument("--workers", type=int, help="in-process: numba threads; with --scheduler local: worker processes")
+    p.add_argument("--chunk", type=int, help="grid points per chunk (default: from the grid's shape and the cores or "
+                                            "--workers, at most about 2e8 instance-steps)")
+    p.add_argument("--workers", type=int, help="in-process: cores, one chunk each at a time (default: all); with "
+                                               "--scheduler local: worker processes; with a scheduler address or "
+                                               "[sweep.cluster]: the workers the default chunking plans for")
     p.add_argument("--metrics", help="secondary metrics to store, e.g. iae,t98,overshoot")
     p.add_argument("--cap", type=float, help="early-stop an instance once its integral objective exceeds CAP: faster, "
                                              "but values above CAP are lower bounds (status 2); off by default")
