@@ -259,7 +259,7 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
                    seeds: np.ndarray | None = None, stop_on_cross: bool = False, cap: float | np.ndarray | None = None,
                    initial_y: Any = None, duration_s: float | None = None, dt_s: float | None = None,
                    method: str | None = None, n: int | None = None, inputs: Mapping[str, Any] | None = None,
-                   width: int | None = None, **per_instance: Any) -> PlantBatchResult:
+                   width: int | None = None, scenario: Any = None, **per_instance: Any) -> PlantBatchResult:
     """Simulate many closed-loop instances of any plant on the compiled harness.
 
     The arguments are those of :func:`pamtune.simulate_batch` (same meaning), plus
@@ -272,6 +272,10 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
         The plant when ``params`` is a TOML file of a plant that is not registered.
     width : int, optional
         Lanes per block (default: the widest that fits the L1 budget).
+    scenario : pamtune.sim.scenario.Scenario or mapping, optional
+        Set-point profile, initial state, duration and replayed input (default: the set's step;
+        ``None`` and a plain step run the same compiled code). Its set-point, step time and initial
+        fields override the set's; explicit keywords (``duration_s``, per-instance inputs) win.
 
     Returns
     -------
@@ -281,9 +285,18 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
     from ..sim import _instance_seeds
     from ..sim import harness as H
 
+    from ..sim.scenario import as_scenario
+
     p = load(params, plant=plant)
     pl = plant_of(p) if plant is None or isinstance(params, PlantParams) else get(plant)
+    scn = as_scenario(scenario)
     all_inputs = {**dict(inputs or {}), **per_instance}
+    if scn is not None:
+        all_inputs = {**scn.overrides(), **all_inputs}
+        if duration_s is None:
+            duration_s = scn.duration_s
+        if initial_y is None:
+            initial_y = scn.initial_y
     obj = _obj.get(objective) if objective is not None else None
     cap_metric = None
     if cap is not None:
@@ -313,7 +326,8 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
     sw = {k: p[k] for k in pl.switches}
     c = H.compile_plant(pl, method=meth, switches=sw, anti_windup=p["controller.anti_windup"] == "clamp",
                         d_on_meas=p["controller.derivative"] == "measurement",
-                        correction={"none": 0, "exp": 1}[p["controller.correction"]], width=width)
+                        correction={"none": 0, "exp": 1}[p["controller.correction"]], width=width,
+                        scenario=None if scn is None or scn.is_plain_step else scn.kind)
     P = np.empty((nb, len(c.columns)))
     for j, name in enumerate(c.columns):
         P[:, j] = vals[name]
@@ -328,7 +342,8 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
     out = np.empty((nb, len(H.OUT_FIELDS)))
     n_rec = int(opts0[H.OPT_NAMES.index("n_rec")])
     rec = np.empty((nb, max(n_rec, 1), len(c.signals)))
-    H.run_compiled(c, P, opts0, dt, seeds, out, rec, threads=threads)
+    extra = () if scn is None or scn.is_plain_step else scn.arrays()
+    H.run_compiled(c, P, opts0, dt, seeds, out, rec, threads=threads, extra=extra)
     sp = np.array(vals[ident("scenario.setpoint")], dtype=float)
     res = PlantBatchResult(p, all_inputs, out, float(opts0[0] * dt), sp, rec if rec_every > 0 else None,
                            signal_names=list(c.signals), plant=pl)

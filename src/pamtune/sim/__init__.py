@@ -198,7 +198,8 @@ def simulate_batch(params: ParameterSet | str | Mapping[str, Any] = "thesis-tabl
                    seeds: np.ndarray | None = None, stop_on_cross: bool = False, cap: float | np.ndarray | None = None,
                    initial_y: float | np.ndarray | None = None, duration_s: float | None = None,
                    dt_s: float | None = None, method: str | None = None, n: int | None = None,
-                   inputs: Mapping[str, Any] | None = None, **per_instance: Any) -> BatchResult:
+                   inputs: Mapping[str, Any] | None = None, scenario: Any = None,
+                   **per_instance: Any) -> BatchResult:
     """Simulate many closed-loop instances in one call.
 
     Parameters
@@ -235,11 +236,33 @@ def simulate_batch(params: ParameterSet | str | Mapping[str, Any] = "thesis-tabl
     inputs : mapping, optional
         Per-instance inputs by ``"section.name"`` (also accepted as keyword arguments
         ``kp=``, ``ki=``, ``kd=``, ``setpoint=``, ``supply=`` or ``section__name=``).
+    scenario : pamtune.sim.scenario.Scenario or mapping, optional
+        Set-point profile (step, staircase, ramp, sine, table), initial state, duration and
+        replayed input. A plain step (the default) runs as before on ``backend``; any other
+        scenario runs on the compiled harness (:func:`pamtune.plants.simulate_batch`, whose
+        recorded signals are the harness's). Step metrics are NaN for non-step profiles.
 
     Returns
     -------
     BatchResult
     """
+    if scenario is not None:
+        from .scenario import as_scenario
+
+        scn = as_scenario(scenario)
+        if not scn.is_plain_step:
+            from .. import plants as _plants
+
+            if backend not in (None, "harness"):
+                raise ConfigError("backend", backend, "the harness for a non-step scenario")
+            plain_map = isinstance(params, Mapping) and not hasattr(params, "plant") and not isinstance(params, ParameterSet)
+            return _plants.simulate_batch(as_params(params) if plain_map else params, objective=objective, record=record,
+                                          threads=threads, seed=seed, seeds=seeds, stop_on_cross=stop_on_cross,
+                                          cap=cap, initial_y=initial_y, duration_s=duration_s, dt_s=dt_s,
+                                          method=method, n=n, inputs=inputs, scenario=scn, **per_instance)
+        inputs = {**scn.overrides(), **dict(inputs or {})}
+        duration_s = scn.duration_s if duration_s is None else duration_s
+        initial_y = scn.initial_y if initial_y is None else initial_y
     p = as_params(params)
     all_inputs = {**dict(inputs or {}), **per_instance}
     obj = _obj.get(objective) if objective is not None else None
