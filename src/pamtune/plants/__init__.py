@@ -53,8 +53,8 @@ def _load_shipped() -> None:
     global _SHIPPED_LOADED
     if _SHIPPED_LOADED:
         return
-    from . import hysteretic, pair, regulator, valves
-    for mod in (valves, regulator, hysteretic, pair):
+    from . import hysteretic, pair, prescribed, regulator, valves
+    for mod in (valves, regulator, hysteretic, pair, prescribed):
         _REGISTRY.setdefault(mod.PLANT.name, mod.PLANT)
     _SHIPPED_LOADED = True
 
