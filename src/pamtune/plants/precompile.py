@@ -21,7 +21,13 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         print(f"pamtune: [{k}/{len(todo)}] {name} ({pl.available_sets()[name]}, {method}) ...", end=" ",
               file=sys.stderr, flush=True)
-        pl.simulate_batch(name, duration_s=0.001, method=method)
+        plant = pl.get(pl.available_sets()[name])
+        needs_replay = any("replay" in a for a in plant.function_args().values())
+        scn = None
+        if needs_replay:   # a plant driven by a replayed trace (prescribed-pressure): any trace compiles it
+            from ..sim.scenario import Scenario
+            scn = Scenario.replay_input([[0.0, 0.0], [1.0, 0.0]])
+        pl.simulate_batch(name, duration_s=0.001, method=method, scenario=scn)
         print(f"{time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
     return 0
 
