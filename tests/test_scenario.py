@@ -213,3 +213,15 @@ def test_prescribed_batch_equals_one_by_one():
 def test_prescribed_without_a_trace_says_so():
     with pytest.raises(pamtune.errors.ConfigError, match="replay"):
         pl.simulate_batch("prescribed-dmsp10", duration_s=0.01)
+
+
+def test_bench_evaluator_takes_a_scenario():
+    from pamtune.bench.client import BenchEvaluator
+
+    d = BenchEvaluator("tcp://127.0.0.1:1", "thesis-table1")
+    s = BenchEvaluator("tcp://127.0.0.1:1", "thesis-table1", profile=Scenario.step())
+    assert d.profile == s.profile and d.duration_s == s.duration_s
+    st = BenchEvaluator("tcp://127.0.0.1:1", "thesis-table1", profile=Scenario.staircase(levels=2, dwell_s=0.3,
+                                                                                         duration_s=1.0))
+    assert len(st.profile) in (2, 3) and st.duration_s == 1.0
+    assert st.profile[-1][1] == pytest.approx(float(st.params["scenario.setpoint"]))

@@ -265,8 +265,9 @@ class BenchEvaluator:
     names : sequence of str
         Columns of ``X`` (a subset of kp, ki, kd).
     secret : bytes or str, optional
-    profile : list of (t, value), optional
-        Set-point profile (default: the scenario's step).
+    profile : list of (t, value) or pamtune.sim.scenario.Scenario, optional
+        Set-point profile, piecewise constant (default: the scenario's step). A ``Scenario``
+        gives it (:meth:`~pamtune.sim.scenario.Scenario.bench_profile`) and its duration.
     duration_s : float, optional
         Experiment duration (default ``scenario.duration_s``).
     **client_kw
@@ -278,10 +279,11 @@ class BenchEvaluator:
     preferred_batch = 1
 
     def __init__(self, url: str, params: Any, objective: Any = "iae", names: Sequence[str] = ("kp", "ki", "kd"),
-                 secret: bytes | str | None = None, profile: Sequence[Sequence[float]] | None = None,
+                 secret: bytes | str | None = None, profile: Any = None,
                  duration_s: float | None = None, **client_kw: Any):
         from .. import objectives
         from ..sim import as_params
+        from ..sim.scenario import Scenario
         self.params = as_params(params)
         self.names = list(names)
         bad = [n for n in self.names if n not in ("kp", "ki", "kd")]
@@ -291,10 +293,15 @@ class BenchEvaluator:
         self.objective_name = getattr(self.objective, "name", str(objective))
         p = self.params
         sp = p["scenario.setpoint"]
-        if profile is None:
+        if profile is None or isinstance(profile, Scenario):   # the shared scenario object's profile
+            scn = profile if profile is not None else Scenario.step()
             y0 = p["load.initial_angle_deg"] if p["load.type"] == "arm" else p["load.initial_position_m"]
-            ts = p["scenario.step_time_s"]
-            profile = [(0.0, sp)] if ts <= 0 else [(0.0, y0), (ts, sp)]
+            ts = p["scenario.step_time_s"] if scn.step_time_s is None else scn.step_time_s
+            spf = sp if scn.setpoint is None else scn.setpoint
+            if duration_s is None:
+                duration_s = scn.duration_s
+            profile = scn.bench_profile(y0, spf, ts, float(duration_s if duration_s is not None
+                                                           else p["scenario.duration_s"]))
         self.profile = [(float(t), float(v)) for t, v in profile]
         self.duration_s = float(duration_s if duration_s is not None else p["scenario.duration_s"])
         self.client = BenchClient(url, secret=secret, **client_kw)
