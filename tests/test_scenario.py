@@ -225,3 +225,17 @@ def test_bench_evaluator_takes_a_scenario():
                                                                                          duration_s=1.0))
     assert len(st.profile) in (2, 3) and st.duration_s == 1.0
     assert st.profile[-1][1] == pytest.approx(float(st.params["scenario.setpoint"]))
+
+
+def test_scenario_files_of_the_examples():
+    from pathlib import Path
+
+    ex = Path(__file__).resolve().parents[1] / "examples" / "scenario"
+    st = Scenario.load(ex / "staircase.toml")
+    assert st == Scenario.staircase(levels=4, dwell_s=0.4, duration_s=2.0)
+    rp = Scenario.load(ex / "replay_pressure.toml")
+    assert rp.replay == "input" and rp.duration_s == 1.5
+    np.testing.assert_array_equal(np.asarray(rp.replay_table), TAB)
+    r = pl.simulate("prescribed-tondu", scenario=rp)
+    assert r.status == "ok" or r.metrics["status"] == 0
+    assert r.signals["pressure_gauge_pa"].max() == pytest.approx(3e5)

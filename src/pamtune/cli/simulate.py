@@ -42,6 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, help="simulated time [s]")
     p.add_argument("--dt", type=float, help="physics step [s]")
     p.add_argument("--method", choices=["euler", "rk4"], help="integrator")
+    p.add_argument("--scenario", metavar="TOML", help="a scenario file: its [scenario] table (profile = step, staircase, "
+                   "ramp, sine or table; replay = command or input with a table; see pamtune.sim.scenario)")
     p.add_argument("--backend", choices=["numba", "reference"], help="simulator backend")
     add_overrides(p)
     p.add_argument("--plot", metavar="PNG", help="write the step-response plot here")
@@ -115,6 +117,10 @@ def run(args: argparse.Namespace) -> int:
     if "fitted_rig" in params.extra and args.setpoint is not None:   # a fitted rig: within its stroke
         from ..rigs.to_plant import check_rig_setpoint, rig_plant_mapping
         check_rig_setpoint(rig_plant_mapping(args.config), args.setpoint, "--setpoint")
+    scn = None
+    if getattr(args, "scenario", None):
+        from ..sim.scenario import Scenario
+        scn = Scenario.load(args.scenario)
     if isinstance(params, PlantParams):   # the compiled harness (pamtune.plants)
         from ..errors import ConfigError
         from ..plants import simulate as plant_simulate
@@ -124,10 +130,11 @@ def run(args: argparse.Namespace) -> int:
                 raise ConfigError(flag, val, f"not used with plant {params.plant.name!r} (the classic thesis-table1/"
                                   "thesis-arm sets only)")
         res = plant_simulate(params, kp=args.kp, ki=args.ki, kd=args.kd, duration_s=args.duration, dt_s=args.dt,
-                             method=args.method, inputs={"scenario.setpoint": args.setpoint} if kw else None)
+                             method=args.method, inputs={"scenario.setpoint": args.setpoint} if kw else None,
+                             scenario=scn)
     else:
         res = simulate(params, kp=args.kp, ki=args.ki, kd=args.kd, duration_s=args.duration, dt_s=args.dt,
-                       method=args.method, backend=args.backend, **kw)
+                       method=args.method, backend=args.backend, scenario=scn, **kw)
     gains = {k: float(getattr(args, k) if getattr(args, k) is not None else params[f"controller.{k}"])
              for k in ("kp", "ki", "kd")}
     keys = ["iae", "itae", "ise", "direct", "rise_time", "t98", "overshoot_pct", "t_settle", "final_y",

@@ -181,6 +181,29 @@ class Scenario:
         return cls(prof, **kw)
 
     @classmethod
+    def load(cls, path: Any) -> "Scenario":
+        """The ``[scenario]`` table of a TOML file. Tables may also come from CSV files next to it
+        (``table_csv``, ``replay_csv``: two columns ``t, value``, a header line allowed)."""
+        import tomllib
+        from pathlib import Path
+
+        path = Path(path)
+        try:
+            doc = tomllib.loads(path.read_text())
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise ConfigError("scenario", str(path), f"a readable TOML file with a [scenario] table ({exc})") from None
+        sec = dict(doc.get("scenario", {}))
+        for key, dst in (("table_csv", "table"), ("replay_csv", "replay_table")):
+            if key in sec:
+                f = (path.parent / sec.pop(key))
+                try:
+                    sec[dst] = np.loadtxt(f, delimiter=",", comments="#", ndmin=2,
+                                          skiprows=0 if f.read_text().split("\n", 1)[0][:1] in "0123456789-+." else 1)
+                except (OSError, ValueError) as exc:
+                    raise ConfigError(f"scenario.{key}", str(f), f"a CSV file of (t, value) rows ({exc})") from None
+        return cls.from_toml(sec)
+
+    @classmethod
     def from_bench_profile(cls, profile: Sequence[Sequence[float]], duration_s: float | None = None) -> "Scenario":
         """The bench's piecewise-constant profile ``[(t, value), ...]`` as a held table."""
         return cls.from_table(profile, duration_s=duration_s, hold=True)
