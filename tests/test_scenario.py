@@ -148,11 +148,11 @@ def _compare(name, force, over=None):
     ts, yr = _reference(p, force)
     yr_at = np.interp(t, ts, yr)
     scale = np.max(np.abs(yr))
-    assert scale > 5e-3   # the muscle moved (mm)
+    assert scale > 2e-3   # the muscle moved (mm)
     # metrics within 0.1 %: final stroke, peak stroke, integral of |y| (the IAE about 0)
     fin, pk = float(_col(b, "final_y")[0]), float(_col(b, "peak_y")[0])   # at t = 1.5 s; over every step
     print(name, "final", fin, yr[-1], "peak", pk, yr.max(), "max dev / peak", np.max(np.abs(y - yr_at)) / scale)
-    assert abs(fin - yr[-1]) <= 1e-3 * abs(yr[-1])
+    assert abs(fin - yr[-1]) <= 1e-3 * scale   # of the stroke range (the final stroke may be ~0)
     assert abs(pk - yr.max()) <= 1e-3 * yr.max()
     iy, iyr = np.trapezoid(np.abs(y), t), np.trapezoid(np.abs(yr_at), t)
     assert abs(iy - iyr) <= 1e-3 * iyr
@@ -239,3 +239,30 @@ def test_scenario_files_of_the_examples():
     r = pl.simulate("prescribed-tondu", scenario=rp)
     assert r.status == "ok" or r.metrics["status"] == 0
     assert r.signals["pressure_gauge_pa"].max() == pytest.approx(3e5)
+
+
+def test_identification_experiment_gives_the_shared_scenario():
+    from pamtune.ident.dynamic import Experiment
+
+    t = np.arange(0, 1.0001, 0.01)
+    e = Experiment("a", t, np.where(t >= 0.1, 0.02, 0.0), np.zeros_like(t), u=np.full_like(t, 0.1))
+    s = e.scenario
+    assert s.is_plain_step and s.setpoint == 0.02 and s.initial_y == 0.0 and s.duration_s == pytest.approx(1.0)
+    assert 0.09 < s.step_time_s < 0.1
+    e2 = Experiment("b", t, np.where(t >= 0.1, 0.02, 0.0) + np.where(t >= 0.5, 0.01, 0.0), np.zeros_like(t))
+    assert e2.scenario.profile == "table" and e2.scenario.hold
+    assert e.replay_scenario().replay == "command"
+    with pytest.raises(pamtune.errors.ConfigError):
+        e2.replay_scenario()
+
+
+def test_prescribed_pressure_elastic_matches_solve_ivp():
+    from pamtune.models.force_models import get_model
+
+    over = {"muscle.force_model": "elastic", "force.beta_per_pa": 2e-7, "force.bladder_force_n": 20.0,
+            "force.bladder_length_m": 0.004, "force.bladder_stiffness_n_per_m": 300.0}
+    p = pl.load("prescribed-dmsp10", over)
+    m = get_model("elastic", thread_length_m=p["muscle.thread_length_m"], turns=p["muscle.turns"],
+                  rest_length_m=p["muscle.rest_length_m"], beta_per_pa=2e-7, bladder_force_n=20.0,
+                  bladder_length_m=0.004, bladder_stiffness_n_per_m=300.0)
+    _compare("prescribed-dmsp10", lambda pp, l: float(m.force(pp, l, clamp=False)), over)

@@ -153,6 +153,30 @@ class Experiment:
     def duration_s(self) -> float:
         return float(self.t[-1])
 
+    @property
+    def scenario(self):
+        """This experiment as the shared :class:`pamtune.sim.scenario.Scenario`: a step (set-point,
+        step time, duration, at rest at the initial output) when the set-point column is one step,
+        else its recorded set-point as a held table."""
+        from ..sim.scenario import Scenario
+
+        levels = np.unique(self.setpoint)
+        if levels.size <= 2 and np.all(np.diff((self.setpoint != self.setpoint[0]).astype(int)) >= 0):
+            return Scenario.step(setpoint=self.final_setpoint, step_time_s=self.step_time_s,
+                                 duration_s=self.duration_s, initial_y=self.initial_y)
+        return Scenario.from_table(np.stack([self.t, self.setpoint], axis=1), duration_s=self.duration_s,
+                                   hold=True, initial_y=self.initial_y)
+
+    def replay_scenario(self):
+        """Open loop: the recorded controller output replayed (:meth:`Scenario.replay_command`)."""
+        from ..errors import ConfigError
+        from ..sim.scenario import Scenario
+
+        if self.u is None:
+            raise ConfigError(f"experiment {self.name}", "no u column", "a recorded controller output to replay")
+        return Scenario.replay_command(np.stack([self.t, self.u], axis=1), duration_s=self.duration_s,
+                                       initial_y=self.initial_y)
+
 
 @dataclass
 class Recording:
