@@ -210,6 +210,27 @@ def test_prescribed_batch_equals_one_by_one():
         np.testing.assert_array_equal(b.data[i], one.data[0])
 
 
+@pytest.mark.parametrize("model", ["tondu-lopez", "elastic"])
+def test_prescribed_batch_equals_one_by_one_for_every_force_field(model):
+    from pamtune.plants.prescribed import PLANT
+
+    scn = Scenario.replay_input(TAB)
+    extra = {"tondu-lopez": {"force.k_a": 0.5}, "elastic": {"force.bladder_force_n": 20.0}}[model]
+    base = pl.load("prescribed-dmsp10", {"muscle.force_model": model, **extra})   # every field acts
+    mine = {"tondu-lopez": ("rest_radius_m", "rest_braid_angle_deg", "k0", "k_a", "k_p_pa"),
+            "elastic": ("beta_per_pa", "bladder_force_n", "bladder_length_m", "bladder_stiffness_n_per_m")}[model]
+    for f in PLANT.lane_fields:
+        if f.section != "force" or f.name not in mine:
+            continue
+        b0 = float(base[f.key])
+        vals = np.clip([b0 * 0.9 if b0 else 0.5 * f.hi * 1e-3, b0 * 1.1 if b0 else f.hi * 1e-3, b0], f.lo, f.hi)
+        b = pl.simulate_batch(base, scenario=scn, duration_s=0.7, inputs={f.key: vals})
+        assert len(set(np.round(b.data[:, OUT_FIELDS.index("final_y")], 15))) > 1, f.key   # the field acts
+        for i in range(3):
+            one = pl.simulate_batch(base, scenario=scn, duration_s=0.7, inputs={f.key: vals[i]})
+            np.testing.assert_array_equal(b.data[i], one.data[0], err_msg=f.key)
+
+
 def test_prescribed_without_a_trace_says_so():
     with pytest.raises(pamtune.errors.ConfigError, match="replay"):
         pl.simulate_batch("prescribed-dmsp10", duration_s=0.01)
