@@ -287,3 +287,13 @@ def test_prescribed_pressure_elastic_matches_solve_ivp():
                   rest_length_m=p["muscle.rest_length_m"], beta_per_pa=2e-7, bladder_force_n=20.0,
                   bladder_length_m=0.004, bladder_stiffness_n_per_m=300.0)
     _compare("prescribed-dmsp10", lambda pp, l: float(m.force(pp, l, clamp=False)), over)
+
+
+def test_scenario_initial_state_is_an_equilibrium():
+    """Scenario.initial sets the initial pressure; a trace held at it keeps the muscle at rest."""
+    p0 = 2.0e5
+    scn = Scenario.replay_input([[0.0, p0], [1.0, p0]], initial={"initial.pressure_pa": p0}, duration_s=0.5)
+    b = pl.simulate_batch("prescribed-tondu", scenario=scn, record=10, inputs={"load.mass_kg": [10.0, 30.0]})
+    assert np.max(np.abs(b.signal("y"))) < 1e-9
+    moved = pl.simulate_batch("prescribed-tondu", scenario=scn.with_(initial={}), duration_s=0.5)
+    assert float(moved.metrics["peak_y"][0]) > 2e-4   # from a vented start the same trace lifts the load
