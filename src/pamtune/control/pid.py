@@ -82,14 +82,39 @@ def pid_update(e, ep, y, e_prev, y_prev, integ, d_prev, dt, kp, ki, kd, tf, u_li
     (float, float, float)
         Saturated output ``u``, the new integral and the new filtered derivative.
     """
-    # written as selects combined with bitwise & / | (no short-circuit branches) so that the
-    # simulator's lane loops stay branch-free; the results are those of the if/else form
     no_history = first | (dt <= 0.0)
     h = 1.0 if no_history else dt   # no division by zero on the branch that is not taken
     d_raw = -(y - y_prev) / h if d_on_meas else (e - e_prev) / h
+    return _pid_output(e, ep, d_raw, no_history, integ, d_prev, dt, derivative_filter_coefficient(tf, dt), kp, ki, kd,
+                       u_lim, anti_windup, corr)
+
+
+@physics
+def derivative_filter_coefficient(tf, dt):
+    """``a = tf / (tf + dt)`` of :func:`pid_update`'s derivative filter (0 when unfiltered,
+    ``tf <= 0``): a per-instance constant where the sample interval is fixed."""
+    return tf / (tf + dt) if tf > 0.0 else 0.0
+
+
+@physics
+def pid_update_r(e, ep, y, e_prev, y_prev, integ, d_prev, dt, inv_dt, a, kp, ki, kd, u_lim, anti_windup, d_on_meas,
+                 first, corr):
+    """:func:`pid_update` for a fixed sample interval ``dt``, with ``inv_dt = 1/dt`` and the filter
+    coefficient ``a = derivative_filter_coefficient(tf, dt)`` precomputed (no division per sample;
+    the derivative is ``x * inv_dt`` instead of ``x / dt``, equal to rounding)."""
+    no_history = first | (dt <= 0.0)
+    d_raw = -(y - y_prev) * inv_dt if d_on_meas else (e - e_prev) * inv_dt
+    return _pid_output(e, ep, d_raw, no_history, integ, d_prev, dt, a, kp, ki, kd, u_lim, anti_windup, corr)
+
+
+@physics
+def _pid_output(e, ep, d_raw, no_history, integ, d_prev, dt, a, kp, ki, kd, u_lim, anti_windup, corr):
+    """The rest of a PID sample from the raw derivative: filter, integral, output, saturation and
+    anti-windup (see :func:`pid_update`)."""
+    # written as selects combined with bitwise & / | (no short-circuit branches) so that the
+    # simulator's lane loops stay branch-free; the results are those of the if/else form
     d_raw = 0.0 if no_history else d_raw
-    filtered = tf > 0.0
-    a = tf / (tf + dt) if filtered else 0.0
+    filtered = a > 0.0
     d = a * d_prev + (1.0 - a) * d_raw if filtered else d_raw
     new_integ = integ + e * dt
     u = correction(kp * ep + ki * new_integ + kd * d, corr)

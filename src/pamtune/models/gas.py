@@ -10,10 +10,17 @@ R_AIR = 287.058
 
 
 @physics
+def pressure_rt(m, V, RT):
+    """Absolute chamber pressure [Pa], eq. 6.2, with the per-instance constant ``RT = R T``
+    [J/kg]: ``P = m RT / V``."""
+    return m * RT / V
+
+
+@physics
 def pressure(m, V, R, T):
     """Absolute chamber pressure [Pa] from gas mass ``m`` [kg] in volume ``V`` [m^3], eq. 6.2:
-    ``P = m R T / V``."""
-    return m * R * T / V
+    ``P = m R T / V`` (:func:`pressure_rt`)."""
+    return pressure_rt(m, V, R * T)
 
 
 @physics

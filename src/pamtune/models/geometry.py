@@ -32,19 +32,41 @@ def diameter(l, L, n):
 
 
 @physics
-def volume(l, L, n):
-    """Chamber volume V(l) [m^3], eq. 3.8: ``V = l (L^2 - l^2) / (4 pi n^2)``."""
-    return l * (L * L - l * l) / (4.0 * PI * n * n)
+def turns_factor(n):
+    """``1 / (4 pi n^2)`` [-], the factor of eq. 3.8-3.10 that depends on the turns only.
+
+    A per-instance constant: simulators compute it once per instance (in a plant's ``derive``) and
+    pass it to the ``*_k`` forms below, so that no step divides by it."""
+    return 1.0 / (4.0 * PI * n * n)
 
 
 @physics
-def dvolume_dl(l, L, n):
-    """Derivative dV/dl [m^2], eq. 3.9: ``(L^2 - 3 l^2) / (4 pi n^2)``.
+def volume_k(l, L, k_n):
+    """Chamber volume V(l) [m^3], eq. 3.8, with ``k_n = turns_factor(n) = 1/(4 pi n^2)``:
+    ``V = l (L^2 - l^2) k_n``."""
+    return l * (L * L - l * l) * k_n
+
+
+@physics
+def volume(l, L, n):
+    """Chamber volume V(l) [m^3], eq. 3.8: ``V = l (L^2 - l^2) / (4 pi n^2)`` (:func:`volume_k`)."""
+    return volume_k(l, L, turns_factor(n))
+
+
+@physics
+def dvolume_dl_k(l, L, k_n):
+    """Derivative dV/dl [m^2], eq. 3.9, with ``k_n = turns_factor(n)``: ``(L^2 - 3 l^2) k_n``.
 
     Negative for ``l > L/sqrt(3)``: the volume grows as the muscle shortens, which is why a
     pressurised muscle pulls.
     """
-    return (L * L - 3.0 * l * l) / (4.0 * PI * n * n)
+    return (L * L - 3.0 * l * l) * k_n
+
+
+@physics
+def dvolume_dl(l, L, n):
+    """Derivative dV/dl [m^2], eq. 3.9: ``(L^2 - 3 l^2) / (4 pi n^2)`` (:func:`dvolume_dl_k`)."""
+    return dvolume_dl_k(l, L, turns_factor(n))
 
 
 @physics

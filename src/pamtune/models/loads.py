@@ -50,4 +50,10 @@ def acceleration(T, q, q_dot, M, r, k, q_s, c_q, g):
     g : float
         Constant load (m g [N] for the mass-spring, 0 for the horizontal arm).
     """
-    return (r * T - k * (q - q_s) - c_q * q_dot - g) / M
+    return acceleration_r(T, q, q_dot, 1.0 / M, r, k, q_s, c_q, g)
+
+
+@physics
+def acceleration_r(T, q, q_dot, inv_M, r, k, q_s, c_q, g):
+    """:func:`acceleration` with ``inv_M = 1/M`` precomputed (a per-instance constant)."""
+    return (r * T - k * (q - q_s) - c_q * q_dot - g) * inv_M

@@ -21,7 +21,7 @@ from ._jit import physics
 
 import numpy as np
 
-from .geometry import dvolume_dl
+from .geometry import dvolume_dl_k, turns_factor
 
 
 @physics
@@ -44,7 +44,14 @@ def pressure_tension(dP, l, L, n):
         muscle shorter than that would push, which a real braid cannot: the simulator clamps
         tension at zero, see :func:`tension`).
     """
-    return -dP * dvolume_dl(l, L, n)
+    return pressure_tension_k(dP, l, L, turns_factor(n))
+
+
+@physics
+def pressure_tension_k(dP, l, L, k_n):
+    """:func:`pressure_tension` with ``k_n = turns_factor(n) = 1/(4 pi n^2)`` precomputed:
+    ``-dP dV/dl``."""
+    return -dP * dvolume_dl_k(l, L, k_n)
 
 
 @physics
@@ -70,5 +77,12 @@ def tension(dP, l, l_dot, L, n, l_rest, k_braid, c):
     The pressure and braid parts are clamped at zero (a braided sleeve cannot push); the dashpot
     acts on top. ``T = max(pressure_tension + braid_tension, 0) + dashpot_tension``.
     """
-    static = np.maximum(pressure_tension(dP, l, L, n) + braid_tension(l, l_rest, k_braid), 0.0)
+    return tension_k(dP, l, l_dot, L, turns_factor(n), l_rest, k_braid, c)
+
+
+@physics
+def tension_k(dP, l, l_dot, L, k_n, l_rest, k_braid, c):
+    """:func:`tension` with ``k_n = turns_factor(n) = 1/(4 pi n^2)`` precomputed (a per-instance
+    constant of the simulators)."""
+    static = np.maximum(pressure_tension_k(dP, l, L, k_n) + braid_tension(l, l_rest, k_braid), 0.0)
     return static + dashpot_tension(l_dot, c)

@@ -60,17 +60,32 @@ def pwm_step(q, on, duty, f_mod, dt, on_idle):
     or 1). Written without branches (conditions become 0/1 factors) so that the simulator's lane
     loop vectorises.
     """
+    fdt = f_mod * dt
+    return pwm_step_r(q, on, duty, fdt, 1.0 / fdt, on_idle)
+
+
+@physics
+def pwm_step_r(q, on, duty, fdt, inv_fdt, on_idle):
+    """:func:`pwm_step` with the per-instance constants ``fdt = f_mod dt`` and ``inv_fdt =
+    1/(f_mod dt)`` precomputed, and one division per step: the charge advanced over the step is
+    ``rate dt = fdt / a`` with ``a`` the duty of the current phase (``d`` on, ``1 - d`` off), and
+    both phases' ``fdt/a`` come from the one reciprocal ``1/(a_on a_off)``.
+    """
     d = min(max(duty, 0.0), 1.0)
-    # eq. 6.9 (on) and 6.10 (off) charging rates
-    r_on = f_mod / max(d, DUTY_EPS)
-    r_off = f_mod / max(1.0 - d, DUTY_EPS)
-    rate = on * r_on + (1.0 - on) * r_off
-    rate_next = on * r_off + (1.0 - on) * r_on
-    adv = rate * dt
+    # eq. 6.9 (on) and 6.10 (off): the charge gained over the step is f_mod dt / a_on (a_off)
+    a_on = max(d, DUTY_EPS)
+    a_off = max(1.0 - d, DUTY_EPS)
+    r = fdt / (a_on * a_off)
+    adv_on = a_off * r                                      # f_mod dt / a_on
+    adv_off = a_on * r                                      # f_mod dt / a_off
+    is_on = on > 0.5                                        # on is 1.0 or 0.0
+    adv = adv_on if is_on else adv_off                      # rate dt
+    adv_next = adv_off if is_on else adv_on                 # rate_next dt
+    a_cur = a_on if is_on else a_off
     qn = q + adv
     full = (qn >= 1.0) * 1.0
-    theta = min(max((1.0 - q) / max(adv, 1e-300), 0.0), 1.0)  # fraction of the step before the toggle
-    q_after = min((1.0 - theta) * dt * rate_next, 1.0 - 1e-12)
+    theta = min(max((1.0 - q) * a_cur * inv_fdt, 0.0), 1.0)   # fraction of the step before the toggle
+    q_after = min((1.0 - theta) * adv_next, 1.0 - 1e-12)
     q = full * q_after + (1.0 - full) * qn
     on_new = on + full * (1.0 - 2.0 * on)
     mean = full * (theta * on + (1.0 - theta) * on_new) + (1.0 - full) * on

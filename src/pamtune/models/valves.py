@@ -59,11 +59,28 @@ def iso6358_flow(p1, p2, C, b, T):
     T : float
         Upstream gas temperature [K] (isothermal model: the gas temperature).
     """
+    return iso6358_flow_r(p1, p2, 1.0 / np.maximum(p1, p2), iso6358_gain(C, T), b, 1.0 / (1.0 - b))
+
+
+@physics
+def iso6358_gain(C, T):
+    """``C rho0 sqrt(T0/T)`` [kg/(s Pa)]: the choked mass flow per upstream pascal, a per-instance
+    constant of :func:`iso6358_flow_r`."""
+    return C * RHO0 * np.sqrt(T0 / T)
+
+
+@physics
+def iso6358_flow_r(p1, p2, inv_hi, gain, b, inv_1mb):
+    """:func:`iso6358_flow` with its divisions precomputed: ``inv_hi = 1/max(p1, p2)``,
+    ``gain = iso6358_gain(C, T)``, ``inv_1mb = 1/(1 - b)`` (the last two per-instance constants;
+    a simulator that knows ``1/p`` of a port, e.g. the constant supply, passes it)."""
     hi = np.maximum(p1, p2)
     lo = np.minimum(p1, p2)
-    x = np.maximum((lo / hi - b) / (1.0 - b), 0.0)
+    x = np.maximum((lo * inv_hi - b) * inv_1mb, 0.0)
     phi = np.sqrt(np.maximum(1.0 - x * x, 0.0))
-    return np.sign(p1 - p2) * C * RHO0 * hi * np.sqrt(T0 / T) * phi
+    return np.sign(p1 - p2) * gain * hi * phi
+
+
 
 
 @physics
@@ -81,8 +98,15 @@ def empirical_flow(p1, p2, m_max, s, f, dp_ref):
     dp_ref : float
         Reference pressure difference [Pa] (the supply gauge pressure).
     """
-    x = (p1 - p2) / dp_ref
-    return np.sign(x) * m_max * (1.0 - np.exp(-np.power(np.abs(x), s + f)))
+    return empirical_flow_r(p1, p2, m_max, s + f, 1.0 / dp_ref)
+
+
+@physics
+def empirical_flow_r(p1, p2, m_max, exponent, inv_dp_ref):
+    """:func:`empirical_flow` with the per-instance constants ``exponent = s + f`` and
+    ``inv_dp_ref = 1/dp_ref`` precomputed."""
+    x = (p1 - p2) * inv_dp_ref
+    return np.sign(x) * m_max * (1.0 - np.exp(-np.power(np.abs(x), exponent)))
 
 
 @physics
@@ -92,3 +116,12 @@ def flow(law, p1, p2, C, b, T, m_max, s, f, dp_ref):
     if law == LAW_EMPIRICAL:
         return empirical_flow(p1, p2, m_max, s, f, dp_ref)
     return iso6358_flow(p1, p2, C, b, T)
+
+
+@physics
+def flow_r(law, p1, p2, inv_hi, gain, b, inv_1mb, m_max, exponent, inv_dp_ref):
+    """:func:`flow` with the divisions precomputed (:func:`iso6358_flow_r`,
+    :func:`empirical_flow_r`): what a simulator calls with per-instance constants."""
+    if law == LAW_EMPIRICAL:
+        return empirical_flow_r(p1, p2, m_max, exponent, inv_dp_ref)
+    return iso6358_flow_r(p1, p2, inv_hi, gain, b, inv_1mb)
