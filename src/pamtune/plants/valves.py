@@ -20,12 +20,12 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..models._jit import physics_inline
-from ..models.gas import pressure
-from ..models.geometry import volume
-from ..models.loads import acceleration, muscle_length
-from ..models.muscle import tension
-from ..models.pwm import pwm_step, valve_filter, valve_opening_step
-from ..models.valves import LAWS, flow
+from ..models.gas import pressure_rt
+from ..models.geometry import volume_k
+from ..models.loads import acceleration_r, muscle_length
+from ..models.muscle import tension_k
+from ..models.pwm import pwm_step, pwm_step_r, valve_filter, valve_opening_step
+from ..models.valves import LAWS, flow_r
 from ..params.spec import FIELDS, KERNEL_FIELDS, KERNEL_INDEX
 from .protocol import Plant, ident
 
@@ -34,13 +34,20 @@ DERIVED_NAMES = ["load_M", "load_r", "load_k", "load_q_s", "load_c_q", "load_g",
                  "q0", "m0"]
 
 
+#: Per-instance constants of the step, computed once per instance (those of the classic packing,
+#: :data:`pamtune.sim.kernel.CONSTANTS`, then the PWM's ``f dt`` and ``1/(f dt)``), so that no step
+#: divides by a per-instance constant or takes its square root.
+CONSTANT_NAMES = ("k_n", "rt", "inv_M", "valve_gain", "valve_inv_1mb", "valve_exponent", "p_supply", "inv_p_supply",
+                  "inv_patm", "inv_dp_ref", "pwm_fdt", "pwm_inv_fdt")
+
+
 #: pwm.start_phase as the compile-time constant of :func:`actuate` (1.0 = on-phase first)
 START_PHASES = {"on": 1, "off": 0}
 
 
 @physics_inline
-def _actuate_phase(u, pwm_q_fill, pwm_on_fill, pwm_q_exh, pwm_on_exh, a_fill, a_exh, pwm_frequency_hz, valve_k,
-                   valve_kbar, pwm_idle_q, pwm_idle_on, pwm_start_phase, dt):
+def _actuate_phase(u, pwm_q_fill, pwm_on_fill, pwm_q_exh, pwm_on_exh, a_fill, a_exh, pwm_fdt, pwm_inv_fdt, valve_k,
+                   valve_kbar, pwm_idle_q, pwm_idle_on, pwm_start_phase):
     """PWM of both valves and their openings over one step (see the module docstring).
 
     Only the valve on the side of ``sign(u)`` modulates; the other one's duty is 0, and
@@ -51,8 +58,8 @@ def _actuate_phase(u, pwm_q_fill, pwm_on_fill, pwm_q_exh, pwm_on_exh, a_fill, a_
     fill = u > 0.0
     duty = u if fill else (-u if u < 0.0 else 0.0)
     on_idle = 1.0 * pwm_start_phase
-    q1, on1, mean1 = pwm_step(pwm_q_fill if fill else pwm_q_exh, pwm_on_fill if fill else pwm_on_exh, duty,
-                              pwm_frequency_hz, dt, on_idle)
+    q1, on1, mean1 = pwm_step_r(pwm_q_fill if fill else pwm_q_exh, pwm_on_fill if fill else pwm_on_exh, duty,
+                                pwm_fdt, pwm_inv_fdt, on_idle)
     qf = q1 if fill else pwm_idle_q
     onf = on1 if fill else pwm_idle_on
     mean_f = mean1 if fill else 0.0
@@ -68,30 +75,31 @@ actuate = _actuate_phase
 
 
 @physics_inline
-def rhs(q, qd, m, fill_opening, exhaust_opening, muscle_thread_length_m, muscle_turns, muscle_initial_length_m,
-        muscle_rest_length_m, muscle_braid_stiffness_n_per_m, muscle_damping_n_s_per_m, gas_gas_constant_j_per_kg_k,
-        gas_temperature_k, gas_atmospheric_pressure_pa, supply_gauge_pressure_pa, valve_sonic_conductance_m3_per_s_pa,
-        valve_critical_pressure_ratio, valve_empirical_m_max_kg_per_s, valve_empirical_s, valve_empirical_f,
-        load_M, load_r, load_k, load_q_s, load_c_q, load_g, load_q_ref, valve_law):
-    """(dq, dq', dm, tension [N], gauge pressure [Pa]) of the muscle, chamber, valves and load."""
+def rhs(q, qd, m, fill_opening, exhaust_opening, muscle_thread_length_m, muscle_initial_length_m,
+        muscle_rest_length_m, muscle_braid_stiffness_n_per_m, muscle_damping_n_s_per_m, gas_atmospheric_pressure_pa,
+        valve_critical_pressure_ratio, valve_empirical_m_max_kg_per_s, load_r, load_k, load_q_s, load_c_q, load_g,
+        load_q_ref, k_n, rt, inv_M, valve_gain, valve_inv_1mb, valve_exponent, p_supply, inv_p_supply, inv_patm,
+        inv_dp_ref, valve_law):
+    """(dq, dq', dm, tension [N], gauge pressure [Pa]) of the muscle, chamber, valves and load
+    (the per-instance constants ``k_n`` ... ``inv_dp_ref``: :data:`CONSTANT_NAMES`; at most 30
+    arguments: CPython passes more as ``*args``, which numba cannot inline)."""
     L = muscle_thread_length_m
-    n = muscle_turns
     l = muscle_length(q, muscle_initial_length_m, load_r, load_q_ref)
-    V = volume(l, L, n)
-    T = gas_temperature_k
-    P = pressure(m, V, gas_gas_constant_j_per_kg_k, T)
+    V = volume_k(l, L, k_n)
+    P = pressure_rt(m, V, rt)
+    inv_P = 1.0 / P
     patm = gas_atmospheric_pressure_pa
-    Tn = tension(P - patm, l, -load_r * qd, L, n, muscle_rest_length_m, muscle_braid_stiffness_n_per_m,
-                 muscle_damping_n_s_per_m)
-    qdd = acceleration(Tn, q, qd, load_M, load_r, load_k, load_q_s, load_c_q, load_g)
-    psup = supply_gauge_pressure_pa
-    dp_ref = max(psup, 1.0)  # eq 6.6 reference difference (guarded for a zero supply)
-    C = valve_sonic_conductance_m3_per_s_pa
+    Tn = tension_k(P - patm, l, -load_r * qd, L, k_n, muscle_rest_length_m, muscle_braid_stiffness_n_per_m,
+                   muscle_damping_n_s_per_m)
+    qdd = acceleration_r(Tn, q, qd, inv_M, load_r, load_k, load_q_s, load_c_q, load_g)
     b = valve_critical_pressure_ratio
-    mdot_in = flow(valve_law, patm + psup, P, C, b, T, valve_empirical_m_max_kg_per_s, valve_empirical_s,
-                   valve_empirical_f, dp_ref)
-    mdot_out = flow(valve_law, P, patm, C, b, T, valve_empirical_m_max_kg_per_s, valve_empirical_s,
-                    valve_empirical_f, dp_ref)
+    # 1/max(p1, p2) of each valve from the chamber's 1/P and the ports' constant reciprocals
+    inv_hi_in = inv_P if P > p_supply else inv_p_supply
+    inv_hi_out = inv_P if P > patm else inv_patm
+    mdot_in = flow_r(valve_law, p_supply, P, inv_hi_in, valve_gain, b, valve_inv_1mb, valve_empirical_m_max_kg_per_s,
+                     valve_exponent, inv_dp_ref)
+    mdot_out = flow_r(valve_law, P, patm, inv_hi_out, valve_gain, b, valve_inv_1mb, valve_empirical_m_max_kg_per_s,
+                      valve_exponent, inv_dp_ref)
     return qd, qdd, fill_opening * mdot_in - exhaust_opening * mdot_out, Tn, P - patm
 
 
@@ -163,6 +171,13 @@ def values_from_matrix(P: np.ndarray, dt: float) -> dict[str, Any]:
         iq[sel], ion[sel] = a[0], a[1]
     vals["pwm_idle_q"] = iq
     vals["pwm_idle_on"] = ion
+    # the per-instance constants of rhs: the classic packing's (pamtune.sim.pack.derive), and the
+    # PWM's, which depend on the step
+    for name in K.CONSTANTS:
+        vals[name] = P[:, K.N_PARAMS - len(K.DERIVED) + K.DERIVED.index(name)]
+    fdt = f * dt
+    vals["pwm_fdt"] = fdt
+    vals["pwm_inv_fdt"] = 1.0 / fdt
     return vals
 
 
@@ -175,7 +190,7 @@ PLANT = Plant(
     memory=("pwm_q_fill", "pwm_on_fill", "pwm_q_exh", "pwm_on_exh", "a_fill", "a_exh"),
     inputs=("fill_opening", "exhaust_opening"),
     outputs=("tension_n", "pressure_gauge_pa"),
-    derived=tuple(DERIVED_NAMES) + ("valve_k", "valve_kbar", "pwm_idle_q", "pwm_idle_on"),
+    derived=tuple(DERIVED_NAMES) + ("valve_k", "valve_kbar", "pwm_idle_q", "pwm_idle_on") + CONSTANT_NAMES,
     rhs=rhs, actuate=actuate, measure=measure, valid=valid,
     switches={"valve.law": LAWS, "pwm.start_phase": START_PHASES},
     peak=("pressure_gauge_pa", "max_pressure_pa"),

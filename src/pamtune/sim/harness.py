@@ -68,7 +68,8 @@ WIDTHS = (8, 16, 32, 64)
 #: Metrics whose update is "a new value or the one already there" (two banks, see _Gen.metrics_loop).
 KEPT = ["status", "tend", "t10", "t90", "t98", "os", "peak", "tpeak", "tset", "tlast", "pmax", "iae", "itae", "ise"]
 _METRIC_ROWS = ["u", "integ", "dprev", "eprev", "yprev", "ymeas", "iae", "itae", "ise", "t98", "t10", "t90", "tlast",
-                "tset", "os", "peak", "tpeak", "pmax", "status", "active", "tend", "y0", "step", "dir", "dirstep", "iquant"]
+                "tset", "os", "peak", "tpeak", "pmax", "status", "active", "tend", "y0", "step", "dir", "dirstep", "iquant",
+                "dfilt_a"]
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -249,6 +250,7 @@ class _Gen:
         e("n_steps = opts[0]; ctrl_every = opts[1]; nbuf = opts[2]; rec_every = opts[3]; n_rec = opts[4]", 1)
         e("stop_cross = opts[5] != 0; cap_metric = opts[6]; ncbuf = opts[7]", 1)
         e("Ts = ctrl_every * dt", 1)
+        e("inv_Ts = 1.0 / Ts", 1)
         if not self.plain_step:
             e("prof_idwell = prof[0]; prof_n = prof[1]; prof_in = prof[2]; prof_iramp = prof[3]", 1)
             e("prof_a = prof[4]; prof_w = prof[5]; prof_hold = prof[6] != 0.0", 1)
@@ -278,6 +280,7 @@ class _Gen:
         e(f"W[{R('s:dirstep')}, i] = W[{R('s:dir')}, i] / W[{R('s:step')}, i]", 3)
         e(f"W[{R('s:active')}, i] = 1.0", 3)
         e(f"W[{R('s:iquant')}, i] = 1.0 / W[{H['quant']}, i] if W[{H['quant']}, i] > 0.0 else 0.0", 3)
+        e(f"W[{R('s:dfilt_a')}, i] = derivative_filter_coefficient(W[{H['tf']}, i], Ts)", 3)
         for m in ("t98", "t10", "t90", "tlast"):
             e(f"W[{R('s:' + m)}, i] = -1.0", 3)
         e(f"W[{R('s:os')}, i] = -1e300", 3)
@@ -557,8 +560,8 @@ class _Gen:
         e("y = yq if quant > 0.0 else y", b + 5)
         e("e = sp - y", b + 5)
         e(f"ep = W[{H['b']}, i] * sp - y", b + 5)   # set-point weighting (b = 1: ep = e)
-        e(f"u, integ, dnew = pid_update(e, ep, y, W[{R('s:eprev')}, i], W[{R('s:yprev')}, i], W[{IR}, i], "
-          f"W[{R('s:dprev')}, i], Ts, W[{H['kp']}, i], W[{H['ki']}, i], W[{H['kd']}, i], W[{H['tf']}, i], "
+        e(f"u, integ, dnew = pid_update_r(e, ep, y, W[{R('s:eprev')}, i], W[{R('s:yprev')}, i], W[{IR}, i], "
+          f"W[{R('s:dprev')}, i], Ts, inv_Ts, W[{R('s:dfilt_a')}, i], W[{H['kp']}, i], W[{H['ki']}, i], W[{H['kd']}, i], "
           f"W[{H['ulim']}, i], {self.aw}, {self.dmeas}, {first}, {self.corr})", b + 5)
         if self.replay == "command":   # open loop: the recorded command replaces the PID's output
             e("u = rep_v", b + 5)
@@ -695,7 +698,7 @@ def compile_plant(plant, *, method: str = "euler", switches: Mapping[str, str] |
     import numba
     from numba.extending import register_jitable
 
-    from ..control.pid import pid_update
+    from ..control.pid import derivative_filter_coefficient, pid_update, pid_update_r
 
     if method not in ("euler", "rk4"):
         raise ConfigError("simulation.method", method, "'euler' or 'rk4'")
@@ -739,7 +742,8 @@ def compile_plant(plant, *, method: str = "euler", switches: Mapping[str, str] |
         spec = importlib.util.spec_from_file_location(modname, path)
         mod = importlib.util.module_from_spec(spec)
         mod.__dict__.update(rhs=plant.rhs, actuate=plant.actuate, measure=plant.measure, valid=plant.valid,
-                            pid_update=pid_update, normal=register_jitable(_normal),
+                            pid_update=pid_update, pid_update_r=pid_update_r,
+                            derivative_filter_coefficient=derivative_filter_coefficient, normal=register_jitable(_normal),
                             interp1=register_jitable(_interp1))
         spec.loader.exec_module(mod)
         sys.modules[modname] = mod

@@ -30,14 +30,14 @@ import math
 
 import numpy as np
 
-from ..control.pid import pid_update
+from ..control.pid import derivative_filter_coefficient, pid_update_r
 from ..models._jit import physics, physics_inline
-from ..models.gas import pressure
-from ..models.geometry import volume
-from ..models.loads import acceleration, muscle_length
-from ..models.muscle import tension
-from ..models.pwm import pwm_step, valve_filter, valve_opening_step
-from ..models.valves import flow
+from ..models.gas import pressure_rt
+from ..models.geometry import volume_k
+from ..models.loads import acceleration_r, muscle_length
+from ..models.muscle import tension_k
+from ..models.pwm import pwm_step_r, valve_filter, valve_opening_step
+from ..models.valves import flow_r
 from ..params.spec import KERNEL_INDEX
 
 # ---- per-lane parameter rows (kernel fields, then derived ones) --------------------------------
@@ -71,9 +71,14 @@ I_NOISE = _K["sensor.noise_std"]
 I_QUANT = _K["sensor.quantisation"]
 _N = len(KERNEL_INDEX)
 #: Derived per-lane rows appended after the kernel fields (see :func:`pamtune.sim.pack.derive`);
-#: ``pwm_on0`` is the PWM start phase (1.0 = on-phase first, ``pwm.start_phase``).
-DERIVED = ["M", "r", "k", "q_s", "c_q", "g", "q_ref", "scale", "q0", "m0", "cap", "pwm_on0"]
-I_M, I_RQ, I_KQ, I_QS, I_CQ, I_G, I_QREF, I_SCALE, I_Q0, I_M0, I_CAP, I_PWM0 = range(_N, _N + len(DERIVED))
+#: ``pwm_on0`` is the PWM start phase (1.0 = on-phase first, ``pwm.start_phase``); then the
+#: per-instance constants of the step (:data:`CONSTANTS`), so that no step divides by a
+#: per-instance constant or takes its square root.
+CONSTANTS = ["k_n", "rt", "inv_M", "valve_gain", "valve_inv_1mb", "valve_exponent", "p_supply", "inv_p_supply",
+             "inv_patm", "inv_dp_ref"]
+DERIVED = ["M", "r", "k", "q_s", "c_q", "g", "q_ref", "scale", "q0", "m0", "cap", "pwm_on0"] + CONSTANTS
+(I_M, I_RQ, I_KQ, I_QS, I_CQ, I_G, I_QREF, I_SCALE, I_Q0, I_M0, I_CAP, I_PWM0, I_KN, I_RT, I_INVM, I_VGAIN, I_VINV1MB,
+ I_VEXP, I_PSA, I_INVPSA, I_INVPATM, I_INVDPREF) = range(_N, _N + len(DERIVED))
 N_PARAMS = _N + len(DERIVED)
 
 # ---- batch-wide options ------------------------------------------------------------------------
@@ -130,12 +135,12 @@ def splitmix(state):
 def muscle_state(q, qd, m, W, i):
     """Absolute pressure [Pa] and tension [N] of lane ``i``'s muscle in state ``(q, q', m)``."""
     L = W[I_THREAD, i]
-    n = W[I_TURNS, i]
+    k_n = W[I_KN, i]
     rq = W[I_RQ, i]
     l = muscle_length(q, W[I_L_INIT, i], rq, W[I_QREF, i])
-    V = volume(l, L, n)
-    P = pressure(m, V, W[I_R, i], W[I_T, i])
-    T = tension(P - W[I_PATM, i], l, -rq * qd, L, n, W[I_L_REST, i], W[I_KB, i], W[I_C, i])
+    V = volume_k(l, L, k_n)
+    P = pressure_rt(m, V, W[I_RT, i])
+    T = tension_k(P - W[I_PATM, i], l, -rq * qd, L, k_n, W[I_L_REST, i], W[I_KB, i], W[I_C, i])
     return P, T
 
 
@@ -144,14 +149,17 @@ def derivatives(q, qd, m, a_fill, a_exh, W, i, law):
     """Right-hand side of lane ``i``: (q'', m', tension [N], gauge pressure [Pa])."""
     P, T = muscle_state(q, qd, m, W, i)
     patm = W[I_PATM, i]
-    qdd = acceleration(T, q, qd, W[I_M, i], W[I_RQ, i], W[I_KQ, i], W[I_QS, i], W[I_CQ, i], W[I_G, i])
-    psup_g = W[I_PSUP, i]
-    dp_ref = max(psup_g, 1.0)  # eq 6.6 reference difference (guarded for a zero supply)
-    C = W[I_VC, i]
+    qdd = acceleration_r(T, q, qd, W[I_INVM, i], W[I_RQ, i], W[I_KQ, i], W[I_QS, i], W[I_CQ, i], W[I_G, i])
+    inv_P = 1.0 / P
+    psa = W[I_PSA, i]
     b = W[I_VB, i]
-    Tg = W[I_T, i]
-    mdot_in = flow(law, patm + psup_g, P, C, b, Tg, W[I_EMAX, i], W[I_ES, i], W[I_EF, i], dp_ref)
-    mdot_out = flow(law, P, patm, C, b, Tg, W[I_EMAX, i], W[I_ES, i], W[I_EF, i], dp_ref)
+    # 1/max(p1, p2) of each valve from the chamber's 1/P and the ports' constant reciprocals
+    inv_hi_in = inv_P if P > psa else W[I_INVPSA, i]
+    inv_hi_out = inv_P if P > patm else W[I_INVPATM, i]
+    gain = W[I_VGAIN, i]
+    i1mb = W[I_VINV1MB, i]
+    mdot_in = flow_r(law, psa, P, inv_hi_in, gain, b, i1mb, W[I_EMAX, i], W[I_VEXP, i], W[I_INVDPREF, i])
+    mdot_out = flow_r(law, P, patm, inv_hi_out, gain, b, i1mb, W[I_EMAX, i], W[I_VEXP, i], W[I_INVDPREF, i])
     return qdd, a_fill * mdot_in - a_exh * mdot_out, T, P - patm
 
 
@@ -217,9 +225,9 @@ def lane_controller(W, buf, i, t, Ts, pos, noise, first, anti_windup, d_on_meas,
     quant = W[I_QUANT, i]
     y = quant * math.floor(y / quant + 0.5) if quant > 0.0 else y
     e = sp - y
-    u, integ, d = pid_update(e, W[I_SPW, i] * sp - y, y, W[S_EPREV, i], W[S_YPREV, i], W[S_INTEG, i],
-                             W[S_DFILT, i], Ts, W[I_KP, i], W[I_KI, i], W[I_KD, i], W[I_TF, i], W[I_ULIM, i],
-                             anti_windup, d_on_meas, first, corr)
+    u, integ, d = pid_update_r(e, W[I_SPW, i] * sp - y, y, W[S_EPREV, i], W[S_YPREV, i], W[S_INTEG, i],
+                               W[S_DFILT, i], Ts, 1.0 / Ts, derivative_filter_coefficient(W[I_TF, i], Ts), W[I_KP, i],
+                               W[I_KI, i], W[I_KD, i], W[I_ULIM, i], anti_windup, d_on_meas, first, corr)
     W[S_INTEG, i] = integ
     W[S_DFILT, i] = d
     W[S_EPREV, i] = e
@@ -238,10 +246,11 @@ def lane_plant(W, i, t, dt, method, law, stop_cross, cap_metric):
     bitwise ``&`` rather than short-circuit ``and``) so that the compiled lane loop vectorises. A lane that has stopped keeps integrating, but its results
     are frozen.
     """
-    f_pwm = W[I_FPWM, i]
+    fdt = W[I_FPWM, i] * dt
+    inv_fdt = 1.0 / fdt
     on0 = W[I_PWM0, i]
-    qf, onf, mean_f = pwm_step(W[S_PQF, i], W[S_PONF, i], W[S_DF, i], f_pwm, dt, on0)
-    qe, one, mean_e = pwm_step(W[S_PQE, i], W[S_PONE, i], W[S_DE, i], f_pwm, dt, on0)
+    qf, onf, mean_f = pwm_step_r(W[S_PQF, i], W[S_PONF, i], W[S_DF, i], fdt, inv_fdt, on0)
+    qe, one, mean_e = pwm_step_r(W[S_PQE, i], W[S_PONE, i], W[S_DE, i], fdt, inv_fdt, on0)
     W[S_PQF, i] = qf
     W[S_PONF, i] = onf
     W[S_PQE, i] = qe

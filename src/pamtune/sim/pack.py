@@ -13,7 +13,7 @@ import numpy as np
 
 from ..control.pid import CORRECTIONS
 from ..errors import ConfigError
-from ..models import gas, geometry
+from ..models import gas, geometry, valves
 from ..models.valves import LAWS
 from ..params import ParameterSet
 from ..params.spec import FIELD_BY_KEY, KERNEL_FIELDS, KERNEL_INDEX
@@ -188,6 +188,22 @@ def derive(P: np.ndarray, params: ParameterSet, initial_state: bool = True) -> N
         P[:, K.I_QREF] = c("load.initial_angle_deg") * deg
         P[:, K.I_SCALE] = 1.0 / deg
     P[:, K.I_PWM0] = 1.0 if params["pwm.start_phase"] == "on" else 0.0
+    # the per-instance constants of the step (kernel.CONSTANTS), each from the model function or
+    # factor it stands for: the step then multiplies by them instead of dividing
+    T = c("gas.temperature_k")
+    b = c("valve.critical_pressure_ratio")
+    patm = c("gas.atmospheric_pressure_pa")
+    psup = c("supply.gauge_pressure_pa")
+    P[:, K.I_KN] = geometry.turns_factor(c("muscle.turns"))
+    P[:, K.I_RT] = c("gas.gas_constant_j_per_kg_k") * T
+    P[:, K.I_INVM] = 1.0 / P[:, K.I_M]
+    P[:, K.I_VGAIN] = valves.iso6358_gain(c("valve.sonic_conductance_m3_per_s_pa"), T)
+    P[:, K.I_VINV1MB] = 1.0 / (1.0 - b)
+    P[:, K.I_VEXP] = c("valve.empirical_s") + c("valve.empirical_f")
+    P[:, K.I_PSA] = patm + psup
+    P[:, K.I_INVPSA] = 1.0 / (patm + psup)
+    P[:, K.I_INVPATM] = 1.0 / patm
+    P[:, K.I_INVDPREF] = 1.0 / np.maximum(psup, 1.0)   # eq 6.6 reference difference (guarded for a zero supply)
     if initial_state:
         P[:, K.I_Q0] = P[:, K.I_QREF]
         # eq. 6.5: initial gas mass at the initial length and pressure
