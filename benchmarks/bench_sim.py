@@ -222,12 +222,12 @@ def harness_section(quick: bool, asm_all: bool = True) -> dict:
     # the classic kernel and the C port on the same Table 1 batch (same gains, 1 thread, CPU time)
     p = pamtune.load_params("thesis-table1")
     g = _gains(n)
-    simulate_batch(p, duration_s=0.01, threads=1, **g)
+    simulate_batch(p, duration_s=0.01, threads=1, backend="numba", **g)   # the default backend is the harness
     steps = round(dur / p["simulation.dt_s"])
     best = math.inf
     for _ in range(3):
         c0 = time.process_time()
-        simulate_batch(p, duration_s=dur, threads=1, **g)
+        simulate_batch(p, duration_s=dur, threads=1, backend="numba", **g)
         best = min(best, time.process_time() - c0)
     out["classic_kernel_Msteps_per_cpu_s"] = n * steps / best / 1e6
     out["cport_Msteps_per_cpu_s"] = _cport_rate(n, steps)
