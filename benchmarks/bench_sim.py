@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import inspect
 import math
 import os
 import platform
@@ -197,20 +198,28 @@ def harness_section(quick: bool, asm_all: bool = True) -> dict:
     n = 512 if quick else 2048
     dur = 0.2 if quick else 0.5
     sets = {"pam-valves": "thesis-table1", **{v: k for k, v in pl.available_sets().items() if v != "pam-valves"}}
+    from pamtune.sim.scenario import Scenario
+
     for plant_name, set_name in sets.items():
         p = pl.load(set_name)
+        # an open-loop plant driven by a replayed trace (prescribed pressure) is timed on a ramp
+        # 0 -> 4 bar gauge over the run, then held
+        kw = {}
+        act = pl.get(plant_name).actuate
+        if act is not None and "replay" in inspect.signature(getattr(act, "py_func", act)).parameters:
+            kw["scenario"] = Scenario.replay_input([(0.0, 0.0), (dur, 4e5), (10.0, 4e5)])
         g = _gains(n)
         scale = {k: float(p[f"controller.{k}"]) for k in ("kp", "ki", "kd")}
         gains = {k: scale[k] * (0.5 + np.random.default_rng(1).random(n)) for k in scale} \
             if plant_name != "pam-valves" else g
         t0 = time.perf_counter()
-        pl.simulate_batch(p, duration_s=0.01, threads=1, **{k: v[:8] for k, v in gains.items()})
+        pl.simulate_batch(p, duration_s=0.01, threads=1, **kw, **{k: v[:8] for k, v in gains.items()})
         first = time.perf_counter() - t0
         steps = round(dur / p["simulation.dt_s"])
         best = math.inf
         for _ in range(3):
             c0 = time.process_time()
-            pl.simulate_batch(p, duration_s=dur, threads=1, **gains)
+            pl.simulate_batch(p, duration_s=dur, threads=1, **kw, **gains)
             best = min(best, time.process_time() - c0)
         c = next(c for c in H._COMPILED.values() if c.key[0] == id(pl.get(plant_name)))
         row = {"plant": plant_name, "set": set_name, "states": len(pl.get(plant_name).states),
