@@ -760,7 +760,15 @@ def compile_plant(plant, *, method: str = "euler", switches: Mapping[str, str] |
             print(f"pamtune: compiling the {plant.name} harness ({method}, width {width}; once per machine, "
                   f"~10-60 s) ...", file=sys.stderr, flush=True)
         extra = () if skind == ("step", "none") else (np.zeros(8), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1))
-        fn(P, opts, 1e-4, np.zeros(1, np.uint64), np.zeros((1, len(OUT_FIELDS))), np.zeros((1, 1, len(signals))), *extra)
+        import warnings
+
+        with warnings.catch_warnings():
+            # numba's internal "pedantic" SSA check warns about the inlined plant functions'
+            # variables (NumbaIRAssumptionWarning, "please report"); the compiled code is tested
+            # against the reference backend, and a user should not see numba's internal notes
+            warnings.simplefilter("ignore", numba.core.errors.NumbaIRAssumptionWarning)
+            fn(P, opts, 1e-4, np.zeros(1, np.uint64), np.zeros((1, len(OUT_FIELDS))), np.zeros((1, 1, len(signals))),
+               *extra)
         _COMPILED[key] = c
         return c
 
