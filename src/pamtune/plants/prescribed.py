@@ -36,7 +36,8 @@ from ..models._jit import physics, physics_inline
 from ..models.loads import acceleration, muscle_length
 from ..models.muscle import braid_tension, dashpot_tension, pressure_tension, tension
 from .protocol import Field, Plant, replace_field
-from .regulator import INITIAL_FIELDS, LOAD_FIELDS, MUSCLE_FIELDS
+# the output (stroke) and the valid domain are the regulator plant's: same muscle, same hanging load
+from .regulator import INITIAL_FIELDS, LOAD_FIELDS, MUSCLE_FIELDS, measure, valid
 
 FORCE_MODELS = {"gaylord": 0, "tondu-lopez": 1, "elastic": 2}
 
@@ -127,17 +128,6 @@ def rhs(q, qd, pressure_mean, muscle_force_model, muscle_thread_length_m, muscle
     return qd, qdd, Tn, pressure_mean
 
 
-@physics_inline
-def measure(q):
-    """The stroke [m]: contraction from the initial length (the hanging mass's rise)."""
-    return q
-
-
-@physics_inline
-def valid(q, muscle_thread_length_m, l_init):
-    """Muscle length inside (1e-3 L, L)."""
-    l = muscle_length(q, l_init, 1.0, 0.0)
-    return (l > 1e-3 * muscle_thread_length_m) & (l < muscle_thread_length_m)
 
 
 def static_tension(v: Mapping[str, Any], p, l) -> np.ndarray:

@@ -786,16 +786,9 @@ def options(params: Mapping[str, Any], *, n_delays: int = 0, max_delay_samples: 
             stop_on_cross: bool = False, cap_metric: str | None = None, duration_s: float | None = None,
             dt_s: float | None = None) -> tuple[np.ndarray, float, int]:
     """Batch-wide integer options, the step ``dt`` and the controller decimation."""
-    dt = float(dt_s if dt_s is not None else params["simulation.dt_s"])
-    dur = float(duration_s if duration_s is not None else params["scenario.duration_s"])
-    if not (dt > 0 and math.isfinite(dt)):
-        raise ConfigError("dt_s", dt_s, "a positive step in seconds")
-    if not (dur > 0 and math.isfinite(dur)):
-        raise ConfigError("duration_s", duration_s, "a positive duration in seconds")
-    n_steps = int(round(dur / dt))
-    rate = params["controller.rate_hz"]
-    ctrl_every = 1 if rate <= 0 else max(1, int(round(1.0 / (rate * dt))))
-    delay = int(round(params["sensor.delay_s"] / (ctrl_every * dt)))
+    from .pack import timing
+
+    dt, n_steps, ctrl_every, delay = timing(params, duration_s=duration_s, dt_s=dt_s)
     caps = {None: -1, "iae": 0, "itae": 1, "ise": 2}
     if cap_metric not in caps:
         raise ConfigError("cap_metric", cap_metric, "one of iae, itae, ise")

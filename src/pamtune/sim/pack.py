@@ -211,16 +211,9 @@ def derive(P: np.ndarray, params: ParameterSet, initial_state: bool = True) -> N
         P[:, K.I_M0] = gas.gas_mass(c("gas.initial_pressure_pa"), V0, P[:, K.I_R], P[:, K.I_T])
 
 
-def options(params: ParameterSet, *, record_every: int = 0, stop_on_cross: bool = False,
-            cap_metric: str | None = None, duration_s: float | None = None, dt_s: float | None = None,
-            method: str | None = None) -> tuple[np.ndarray, float]:
-    """Batch-wide integer options and the step ``dt``.
-
-    Returns
-    -------
-    (ndarray, float)
-        ``opts`` (int64, :data:`pamtune.sim.kernel.OPT_NAMES`) and ``dt`` [s].
-    """
+def timing(params: Any, *, duration_s: float | None = None, dt_s: float | None = None) -> tuple[float, int, int, int]:
+    """The run's step ``dt`` [s], number of steps, controller decimation (steps per controller
+    sample) and sensor dead time in controller samples, checked; shared by every backend."""
     dt = float(dt_s if dt_s is not None else params["simulation.dt_s"])
     dur = float(duration_s if duration_s is not None else params["scenario.duration_s"])
     if not (dt > 0 and math.isfinite(dt)):
@@ -231,6 +224,20 @@ def options(params: ParameterSet, *, record_every: int = 0, stop_on_cross: bool 
     rate = params["controller.rate_hz"]
     ctrl_every = 1 if rate <= 0 else max(1, int(round(1.0 / (rate * dt))))
     delay = int(round(params["sensor.delay_s"] / (ctrl_every * dt)))
+    return dt, n_steps, ctrl_every, delay
+
+
+def options(params: ParameterSet, *, record_every: int = 0, stop_on_cross: bool = False,
+            cap_metric: str | None = None, duration_s: float | None = None, dt_s: float | None = None,
+            method: str | None = None) -> tuple[np.ndarray, float]:
+    """Batch-wide integer options and the step ``dt``.
+
+    Returns
+    -------
+    (ndarray, float)
+        ``opts`` (int64, :data:`pamtune.sim.kernel.OPT_NAMES`) and ``dt`` [s].
+    """
+    dt, n_steps, ctrl_every, delay = timing(params, duration_s=duration_s, dt_s=dt_s)
     meth = method or params["simulation.method"]
     if meth not in ("euler", "rk4"):
         raise ConfigError("simulation.method", meth, "'euler' or 'rk4'")
