@@ -182,7 +182,7 @@ def check_compile_notice() -> tuple[bool, str]:
         return False, f"a run from the cache printed {cached.stderr.strip()!r} (exit {cached.returncode})"
     tmp = tempfile.mkdtemp(prefix="pamtune-faults-numba-")
     proc = subprocess.Popen(args, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
-                            env=dict(os.environ, NUMBA_CACHE_DIR=tmp))
+                            env=dict(os.environ, NUMBA_CACHE_DIR=tmp, PAMTUNE_CACHE_DIR=tmp))
     t0, line = time.monotonic(), ""
     try:
         while time.monotonic() - t0 < 60:
@@ -196,7 +196,9 @@ def check_compile_notice() -> tuple[bool, str]:
         proc.wait()
         shutil.rmtree(tmp, ignore_errors=True)
     waited = time.monotonic() - t0
-    ok = "compiling the simulator kernel for rk4" in line and "cached afterwards" in line
+    # the classic kernel's notice or the plant harness's (the default backend since issue 11)
+    ok = ("compiling" in line and "rk4" in line
+          and ("cached afterwards" in line or "once per machine" in line))
     return ok, (f"notice after {waited:.1f} s: {line.strip()!r}; nothing printed from the cache"
                 if ok else f"no notice within {waited:.0f} s of a real compile (got {line.strip()!r}); {warm.returncode}")
 
