@@ -90,11 +90,16 @@ def test_udp_angle_stream_stall_vents_and_latches(tmp_path):
                 time.sleep(1 / 30)
     th = threading.Thread(target=send, daemon=True)
     th.start()
-    srv.start()
     try:
+        # the stream must be flowing before the server starts: it starts with a reset, and a
+        # sensor that has not spoken yet during that reset is (rightly) a stall
         deadline = time.monotonic() + 20
         while pos.read(0.0).age_s > 0.1 and time.monotonic() < deadline:
             time.sleep(0.02)
+        srv.start()
+        while srv.state == "resetting" and time.monotonic() < deadline:   # the start-up reset
+            time.sleep(0.02)
+        assert srv.state == "idle", (srv.state, srv.fault_reason)
         with srv.lock:
             srv._handle_run({"trial_id": "udp1", "gains": {"kp": 0.0, "ki": 0.0, "kd": 0.0},
                              "profile": [[0.0, 83.0]], "duration_s": 8.0})
