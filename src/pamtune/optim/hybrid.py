@@ -23,7 +23,6 @@ import numpy as np
 
 from .base import Optimizer, OptionSpec, one_of, positive, unit_open
 from .ncma import NoisyCMA
-from .recommend import single_blas_thread
 from .swoa import SWOA
 
 __all__ = ["CMAThenSWOA"]
@@ -114,19 +113,9 @@ class CMAThenSWOA(Optimizer):
         if not self.noisy:
             return self._argmin_observed()
         if self.phase == 2:
-            sw = self._swoa
-            lo, hi = sw.window_bounds()
-            with single_blas_thread():
-                model = sw._model(lo, hi)
-            if model is not None:  # SWOA's model-min rule, within the window's evaluated range
-                U, _ = self.archive
-                inwin = np.all((U >= lo - 1e-12) & (U <= hi + 1e-12), axis=1)
-                if inwin.sum() > self.dim:
-                    lo = np.maximum(lo, U[inwin].min(axis=0))
-                    hi = np.minimum(hi, U[inwin].max(axis=0))
-                m = model.minimiser(lo, hi)
-                if m is not None:
-                    return m
+            m = self._swoa.model_minimiser(self.archive[0])   # SWOA's model-min rule on this archive
+            if m is not None:
+                return m
             # no convex local model yet: SWOA's centre may be a raw noisy draw; keep CMA's mean
             return self._cma_mean
         return np.clip(self._active().recommend(), 0.0, 1.0)

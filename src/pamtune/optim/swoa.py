@@ -327,19 +327,22 @@ class SWOA(_SwoaBase):
         if rule == "argmin-observed":
             return self._argmin_observed()
         if rule == "model-min":
-            lo, hi = self.window_bounds()
-            with single_blas_thread():
-                model = self._model(lo, hi)
-            if model is not None:
-                # the model's minimiser, not beyond the evaluated points of the window (the
-                # quadratic is not trusted where it has no data: on the virtual bench it once
-                # extrapolated to the box face kp = 0)
-                U, _ = self.archive
-                inwin = np.all((U >= lo - 1e-12) & (U <= hi + 1e-12), axis=1)
-                if inwin.sum() > self.dim:
-                    lo = np.maximum(lo, U[inwin].min(axis=0))
-                    hi = np.minimum(hi, U[inwin].max(axis=0))
-                m = model.minimiser(lo, hi)
-                if m is not None:
-                    return m
+            m = self.model_minimiser(self.archive[0])
+            if m is not None:
+                return m
         return self.centre.copy()
+
+    def model_minimiser(self, U: np.ndarray) -> np.ndarray | None:
+        """The local model's minimiser in the current window, not beyond the points of ``U`` (unit
+        coordinates) evaluated inside it (the quadratic is not trusted where it has no data: on the
+        virtual bench it once extrapolated to the box face kp = 0); None without a convex model."""
+        lo, hi = self.window_bounds()
+        with single_blas_thread():
+            model = self._model(lo, hi)
+        if model is None:
+            return None
+        inwin = np.all((U >= lo - 1e-12) & (U <= hi + 1e-12), axis=1)
+        if inwin.sum() > self.dim:
+            lo = np.maximum(lo, U[inwin].min(axis=0))
+            hi = np.minimum(hi, U[inwin].max(axis=0))
+        return model.minimiser(lo, hi)
