@@ -220,7 +220,8 @@ class _Gen:
             elif a == "replay":
                 if self.replay != "input":
                     raise ConfigError(f"plant {self.plant.name}.{fn}", a,
-                                      "a replayed input trace: simulate with scenario=Scenario.replay_input(table)")
+                                      "a replayed input trace: scenario=Scenario.replay_input(table) in Python, or "
+                                      "pamtune simulate SET --scenario FILE with a replay table (examples/scenario/)")
                 out.append("rep_v")
             elif a.startswith("u_delayed_"):
                 out.append(f"W[{self.r('s:ud' + a[len('u_delayed_'):])}, i]")
