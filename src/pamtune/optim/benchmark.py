@@ -136,6 +136,42 @@ def checkpoints_for(budget: int) -> list[int]:
     return cps + [budget]
 
 
+def drive(opt: Any, noisy: Any, budget: int, checkpoints: Sequence[int], batch: int = 1) -> dict[str, Any]:
+    """The timed ask/tell loop of one benchmark run.
+
+    ``noisy(X)`` gives the noisy values of the points ``X``; the optimiser is asked ``batch`` points
+    at a time (never past the next checkpoint) and recommends at every checkpoint.
+
+    Returns
+    -------
+    dict
+        ``recommended`` (the point at each checkpoint), ``t_opt`` (ask + tell seconds), ``t_rec``
+        (recommend seconds in all), ``min_observed`` (thesis metric) and ``done_at`` (evaluations
+        when ``opt.done`` first became true before the budget, or None).
+    """
+    n, ci, t_opt, t_rec = 0, 0, 0.0, 0.0
+    min_obs, done_at, recs = np.inf, None, []
+    while n < budget:
+        m = min(batch, budget - n, checkpoints[ci] - n)
+        t0 = time.perf_counter()
+        X = opt.ask(m)
+        t1 = time.perf_counter()
+        y = noisy(X)
+        t2 = time.perf_counter()
+        opt.tell(X, y)
+        t_opt += (t1 - t0) + (time.perf_counter() - t2)
+        n += m
+        min_obs = min(min_obs, float(np.min(y)))
+        if done_at is None and opt.done and n < budget:
+            done_at = n
+        if n == checkpoints[ci]:
+            t4 = time.perf_counter()
+            recs.append(opt.recommend())
+            t_rec += time.perf_counter() - t4
+            ci += 1
+    return {"recommended": recs, "t_opt": t_opt, "t_rec": t_rec, "min_observed": min_obs, "done_at": done_at}
+
+
 def run_one(algorithm: str, problem: str, budget: int, seed: int, batch: int = 1,
             options: dict[str, Any] | None = None) -> dict[str, Any]:
     """One optimisation run on a noisy problem.
@@ -170,39 +206,14 @@ def run_one(algorithm: str, problem: str, budget: int, seed: int, batch: int = 1
     opt = make(algorithm, bounds=p.bounds, seed=seed, noisy=True, budget=budget, **(options or {}))
     noise = np.random.default_rng([seed, p.index])
     cps = checkpoints_for(budget)
-    n, t_opt, t_rec, n_rec = 0, 0.0, 0.0, 0
-    min_obs = np.inf
-    regrets, values = [], []
-    done_at = None
-    ci = 0
-    while n < budget:
-        m = min(batch, budget - n, cps[ci] - n)
-        t0 = time.perf_counter()
-        X = opt.ask(m)
-        t1 = time.perf_counter()
-        y = p.f(X) + p.noise_sd * noise.standard_normal(m)
-        t2 = time.perf_counter()
-        opt.tell(X, y)
-        t3 = time.perf_counter()
-        t_opt += (t1 - t0) + (t3 - t2)
-        n += m
-        min_obs = min(min_obs, float(np.min(y)))
-        if done_at is None and opt.done and n < budget:
-            done_at = n
-        if n == cps[ci]:
-            t4 = time.perf_counter()
-            xr = opt.recommend()
-            t_rec += time.perf_counter() - t4
-            n_rec += 1
-            v = float(p.f(xr[None, :])[0])
-            values.append(v)
-            regrets.append(v - fstar)
-            ci += 1
+    r = drive(opt, lambda X: p.f(X) + p.noise_sd * noise.standard_normal(len(X)), budget, cps, batch)
+    values = [float(p.f(xr[None, :])[0]) for xr in r["recommended"]]
     return {"algorithm": algorithm, "problem": problem, "budget": budget, "seed": seed,
-            "min_observed": min_obs, "checkpoints": cps, "regret": regrets, "value": values,
-            "batch": batch, "x_rec": xr.tolist(), "overhead_ms_per_eval": 1e3 * t_opt / budget,
-            "recommend_ms": 1e3 * t_rec / max(n_rec, 1), "rule": opt.recommendation_rule,
-            "done_at": done_at}
+            "min_observed": r["min_observed"], "checkpoints": cps, "regret": [v - fstar for v in values],
+            "value": values, "batch": batch, "x_rec": r["recommended"][-1].tolist(),
+            "overhead_ms_per_eval": 1e3 * r["t_opt"] / budget,
+            "recommend_ms": 1e3 * r["t_rec"] / max(len(r["recommended"]), 1), "rule": opt.recommendation_rule,
+            "done_at": r["done_at"]}
 
 
 def _run_task(task: tuple) -> dict[str, Any]:

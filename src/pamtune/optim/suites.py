@@ -33,7 +33,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import time
 from typing import Any, Iterable, Sequence
 
 import numpy as np
@@ -277,6 +276,7 @@ def run_one_bbob(algorithm: str, fid: int, instance: int, dim: int, budget_mult:
         ``rule``, ``fopt``.
     """
     from . import make
+    from .benchmark import drive
 
     name, opts = split_variant(algorithm)
     opts.update(options or {})
@@ -284,25 +284,11 @@ def run_one_bbob(algorithm: str, fid: int, instance: int, dim: int, budget_mult:
     prob = BBOBNoisy(fid, instance, dim, noise_seed=[seed, fid, instance, dim])
     opt = make(name, bounds=prob.bounds, seed=seed, noisy=True, budget=budget, **opts)
     cps = [budget]  # one run per budget: budget-aware algorithms plan for the budget they get
-    n, ci, t_opt, t_rec = 0, 0, 0.0, 0.0
-    regrets: list[float] = []
     xr = opt.recommend()
-    while n < budget:
-        m = min(batch, budget - n, cps[ci] - n)
-        t0 = time.perf_counter()
-        X = opt.ask(m)
-        t1 = time.perf_counter()
-        y = prob.noisy(X)
-        t2 = time.perf_counter()
-        opt.tell(X, y)
-        t_opt += (t1 - t0) + (time.perf_counter() - t2)
-        n += m
-        if n == cps[ci]:
-            t4 = time.perf_counter()
-            xr = opt.recommend()
-            t_rec += time.perf_counter() - t4
-            regrets.append(float(prob.regret(xr[None, :])[0]))
-            ci += 1
+    r = drive(opt, prob.noisy, budget, cps, batch)
+    regrets = [float(prob.regret(x[None, :])[0]) for x in r["recommended"]]
+    xr = r["recommended"][-1] if r["recommended"] else xr
+    t_opt, t_rec = r["t_opt"], r["t_rec"]
     return {"algorithm": algorithm, "fid": int(fid), "instance": int(instance), "dim": int(dim),
             "budget_mult": int(budget_mult), "budget": budget, "seed": int(seed), "batch": int(batch),
             "checkpoints": cps, "regret": regrets,
