@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -163,6 +163,22 @@ def get(objective: str | Objective | Callable, needs_trajectory: bool = False) -
     if objective not in OBJECTIVES:
         raise ConfigError("objective", objective, "one of " + ", ".join(OBJECTIVES) + ", or a Python callable")
     return OBJECTIVES[objective]
+
+
+
+def resolve(objective: Any, cap: float | None, record: bool | int) -> tuple[Objective | None, str | None, int]:
+    """What a batch run needs of its objective: the objective (or None), the metric an objective
+    cap stops on (``cap`` needs an integral objective), and the recording interval in steps
+    (``record=True`` is every 10 steps; an objective that needs trajectories turns recording on)."""
+    obj = get(objective) if objective is not None else None
+    cap_metric = None
+    if cap is not None:
+        if obj is None or obj.cap_metric is None:
+            raise ConfigError("cap", cap, "a cap only with an integral objective (iae, itae, ise)")
+        cap_metric = obj.cap_metric
+    if obj is not None and obj.needs_trajectory and not record:
+        record = True
+    return obj, cap_metric, 10 if record is True else int(record or 0)
 
 
 def step_info(t, y, setpoint, y0=None, settling_band: float = 0.02) -> dict[str, float]:

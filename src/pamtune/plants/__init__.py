@@ -297,15 +297,7 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
             duration_s = scn.duration_s
         if initial_y is None:
             initial_y = scn.initial_y
-    obj = _obj.get(objective) if objective is not None else None
-    cap_metric = None
-    if cap is not None:
-        if obj is None or obj.cap_metric is None:
-            raise ConfigError("cap", cap, "a cap only with an integral objective (iae, itae, ise)")
-        cap_metric = obj.cap_metric
-    if obj is not None and obj.needs_trajectory and not record:
-        record = True
-    rec_every = 10 if record is True else int(record or 0)
+    obj, cap_metric, rec_every = _obj.resolve(objective, cap, record)
     meth = method or p["simulation.method"]
     opts0, dt, ctrl_every = H.options(p, record_every=rec_every, stop_on_cross=stop_on_cross, cap_metric=cap_metric,
                                       duration_s=duration_s, dt_s=dt_s)

@@ -265,15 +265,7 @@ def simulate_batch(params: ParameterSet | str | Mapping[str, Any] = "thesis-tabl
         initial_y = scn.initial_y if initial_y is None else initial_y
     p = as_params(params)
     all_inputs = {**dict(inputs or {}), **per_instance}
-    obj = _obj.get(objective) if objective is not None else None
-    cap_metric = None
-    if cap is not None:
-        if obj is None or obj.cap_metric is None:
-            raise ConfigError("cap", cap, "a cap only with an integral objective (iae, itae, ise)")
-        cap_metric = obj.cap_metric
-    if obj is not None and obj.needs_trajectory and not record:
-        record = True
-    rec_every = 10 if record is True else int(record or 0)
+    obj, cap_metric, rec_every = _obj.resolve(objective, cap, record)
     P = _packing.pack(p, all_inputs, n=n, initial_y=initial_y, cap=np.inf if cap is None else cap)
     nb = P.shape[0]
     opts, dt = _packing.options(p, record_every=rec_every, stop_on_cross=stop_on_cross, cap_metric=cap_metric,
