@@ -266,30 +266,8 @@ class _Gen:
         e("any_noise = False", 2)
         e("for i in range(WIDTH):", 2)
         e("src = s0 + min(i, nl - 1)", 3)
-        for name in self.params:
-            e(f"W[{R('p:' + name)}, i] = P[src, {self.col[name]}]", 3)
-        for s in p.states:
-            e(f"W[{R('x:' + s)}, i] = P[src, {self.col['init_' + s]}]", 3)
-        for s in p.memory:
-            e(f"W[{R('m:' + s)}, i] = P[src, {self.col['init_' + s]}]", 3)
+        self.lane_init(H, 3)
         env = self.state_env()
-        e(f"y0 = measure({self.bind('measure', env)})", 3)
-        e(f"W[{R('s:y0')}, i] = y0; W[{R('s:ymeas')}, i] = y0; W[{R('s:peak')}, i] = y0", 3)
-        e(f"stp = abs(W[{H['sp']}, i] - y0)", 3)
-        e(f"W[{R('s:step')}, i] = stp if stp > 0.0 else 1.0", 3)
-        e(f"W[{R('s:dir')}, i] = 1.0 if W[{H['sp']}, i] >= y0 else -1.0", 3)
-        e(f"W[{R('s:dirstep')}, i] = W[{R('s:dir')}, i] / W[{R('s:step')}, i]", 3)
-        e(f"W[{R('s:active')}, i] = 1.0", 3)
-        e(f"W[{R('s:iquant')}, i] = 1.0 / W[{H['quant']}, i] if W[{H['quant']}, i] > 0.0 else 0.0", 3)
-        e(f"W[{R('s:dfilt_a')}, i] = derivative_filter_coefficient(W[{H['tf']}, i], Ts)", 3)
-        for m in ("t98", "t10", "t90", "tlast"):
-            e(f"W[{R('s:' + m)}, i] = -1.0", 3)
-        e(f"W[{R('s:os')}, i] = -1e300", 3)
-        e("for j in range(nbuf):", 3)
-        e("buf[j, i] = y0", 4)
-        e("Rng[i] = seeds[src]", 3)
-        e(f"if W[{H['noise']}, i] > 0.0:", 3)
-        e("any_noise = True", 4)
         e("k_rec = 0; pos = 0; cpos = 0; cur = 0; cb = 0", 2)
         e("for step in range(n_steps):", 2)
         e("t = step * dt", 3)
@@ -324,60 +302,7 @@ class _Gen:
         e("pos = old", 4)
         e("cpos = cpos + 1 if cpos + 1 < ncbuf else 0", 4)
         # ---- actuation + plant
-        e("for i in range(WIDTH):", 3)
-        e(f"u = W[{R('s:u')}, i]", 4)
-        loc = {"u": "u"}
-        for s in p.memory:
-            e(f"mo_{s} = W[{R('m:' + s)}, i]", 4)
-        if p.actuate is not None:
-            aenv = dict(loc)
-            aenv.update({s: f"mo_{s}" for s in p.memory})
-            aenv.update({s: f"x_{s}" for s in p.states})
-            for s in p.states:
-                e(f"x_{s} = W[{R('x:' + s)}, i]", 4)
-            outs = [f"mn_{s}" for s in p.memory] + [f"in_{s}" for s in p.inputs]
-            e(f"{', '.join(outs)}{',' if len(outs) == 1 else ''} = actuate({self.bind('actuate', aenv)})", 4)
-            for s in p.memory:
-                e(f"W[{R('m:' + s)}, i] = mn_{s}", 4)
-        else:
-            for s in p.states:
-                e(f"x_{s} = W[{R('x:' + s)}, i]", 4)
-        renv = dict(loc)
-        renv.update({s: f"mn_{s}" if p.actuate is not None else f"mo_{s}" for s in p.memory})
-        renv.update({s: f"in_{s}" for s in p.inputs})
-
-        def call(stage: str, xs: Mapping[str, str]) -> list[str]:
-            env2 = dict(renv)
-            env2.update(xs)
-            ds = [f"{stage}_{s}" for s in p.states]
-            os_ = [f"o_{o}" if stage == "k1" else "_" for o in p.outputs]
-            lhs = ", ".join(ds + os_)
-            e(f"{lhs}{',' if len(ds + os_) == 1 else ''} = rhs({self.bind('rhs', env2)})", 4)
-            return ds
-
-        x0 = {s: f"x_{s}" for s in p.states}
-        if self.method == "rk4":
-            call("k1", x0)
-            call("k2", {s: f"(x_{s} + 0.5 * dt * k1_{s})" for s in p.states})
-            call("k3", {s: f"(x_{s} + 0.5 * dt * k2_{s})" for s in p.states})
-            call("k4", {s: f"(x_{s} + dt * k3_{s})" for s in p.states})
-            for s in p.states:
-                e(f"x_{s} = x_{s} + dt / 6.0 * (k1_{s} + 2.0 * k2_{s} + 2.0 * k3_{s} + k4_{s})", 4)
-        else:
-            call("k1", x0)
-            vel = set(p.kinematics.values())
-            for s in p.states:   # velocities (and plain states) first ...
-                if s not in p.kinematics:
-                    e(f"x_{s} = x_{s} + k1_{s} * dt", 4)
-            for s, v in p.kinematics.items():   # ... then positions with the new velocity
-                e(f"x_{s} = x_{s} + x_{v} * dt", 4)
-            del vel
-        for s in p.states:
-            e(f"W[{R('x:' + s)}, i] = x_{s}", 4)
-        for s in p.inputs:
-            e(f"W[{R('i:' + s)}, i] = in_{s}", 4)
-        if p.peak is not None:
-            e(f"W[{R('o:' + p.peak[0])}, i] = o_{p.peak[0]}", 4)
+        self.plant_loop(3)
         # ---- health + metrics, in two copies: even steps read bank 0 of the "kept" metrics and
         # write bank 1, odd steps the reverse. A store of "this value or the one already there" is
         # turned by LLVM into a masked store (vmaskmovpd), which AMD CPUs execute slowly (the
@@ -450,6 +375,97 @@ class _Gen:
         e(f"out[o, {O['y0']}] = W[{R('s:y0')}, i]", 3)
         e(f"out[o, {O['max_pressure_pa']}] = W[{R('s:pmax')}, i]", 3)
         return "\n".join(self.lines) + "\n"
+
+    def lane_init(self, H, ind: int) -> None:
+        """Lane ``i``'s start: parameters from ``P[src]``, states and memory, the initial
+        measurement and step metrics, the sensor buffer and noise stream (inside a lane loop,
+        at indent ``ind``; also used by :mod:`pamtune.sim.stepper`)."""
+        p, R, e = self.plant, self.r, self.emit
+        b = ind - 3
+        for name in self.params:
+            e(f"W[{R('p:' + name)}, i] = P[src, {self.col[name]}]", b + 3)
+        for s in p.states:
+            e(f"W[{R('x:' + s)}, i] = P[src, {self.col['init_' + s]}]", b + 3)
+        for s in p.memory:
+            e(f"W[{R('m:' + s)}, i] = P[src, {self.col['init_' + s]}]", b + 3)
+        env = self.state_env()
+        e(f"y0 = measure({self.bind('measure', env)})", b + 3)
+        e(f"W[{R('s:y0')}, i] = y0; W[{R('s:ymeas')}, i] = y0; W[{R('s:peak')}, i] = y0", b + 3)
+        e(f"stp = abs(W[{H['sp']}, i] - y0)", b + 3)
+        e(f"W[{R('s:step')}, i] = stp if stp > 0.0 else 1.0", b + 3)
+        e(f"W[{R('s:dir')}, i] = 1.0 if W[{H['sp']}, i] >= y0 else -1.0", b + 3)
+        e(f"W[{R('s:dirstep')}, i] = W[{R('s:dir')}, i] / W[{R('s:step')}, i]", b + 3)
+        e(f"W[{R('s:active')}, i] = 1.0", b + 3)
+        e(f"W[{R('s:iquant')}, i] = 1.0 / W[{H['quant']}, i] if W[{H['quant']}, i] > 0.0 else 0.0", b + 3)
+        e(f"W[{R('s:dfilt_a')}, i] = derivative_filter_coefficient(W[{H['tf']}, i], Ts)", b + 3)
+        for m in ("t98", "t10", "t90", "tlast"):
+            e(f"W[{R('s:' + m)}, i] = -1.0", b + 3)
+        e(f"W[{R('s:os')}, i] = -1e300", b + 3)
+        e("for j in range(nbuf):", b + 3)
+        e("buf[j, i] = y0", b + 4)
+        e("Rng[i] = seeds[src]", b + 3)
+        e(f"if W[{H['noise']}, i] > 0.0:", b + 3)
+        e("any_noise = True", b + 4)
+
+    def plant_loop(self, ind: int) -> None:
+        """The actuation + plant lane loop of one step (``for i ...`` at indent ``ind``; also used
+        by :mod:`pamtune.sim.stepper`)."""
+        p, R, e = self.plant, self.r, self.emit
+        b = ind - 3
+        e("for i in range(WIDTH):", b + 3)
+        e(f"u = W[{R('s:u')}, i]", b + 4)
+        loc = {"u": "u"}
+        for s in p.memory:
+            e(f"mo_{s} = W[{R('m:' + s)}, i]", b + 4)
+        if p.actuate is not None:
+            aenv = dict(loc)
+            aenv.update({s: f"mo_{s}" for s in p.memory})
+            aenv.update({s: f"x_{s}" for s in p.states})
+            for s in p.states:
+                e(f"x_{s} = W[{R('x:' + s)}, i]", b + 4)
+            outs = [f"mn_{s}" for s in p.memory] + [f"in_{s}" for s in p.inputs]
+            e(f"{', '.join(outs)}{',' if len(outs) == 1 else ''} = actuate({self.bind('actuate', aenv)})", b + 4)
+            for s in p.memory:
+                e(f"W[{R('m:' + s)}, i] = mn_{s}", b + 4)
+        else:
+            for s in p.states:
+                e(f"x_{s} = W[{R('x:' + s)}, i]", b + 4)
+        renv = dict(loc)
+        renv.update({s: f"mn_{s}" if p.actuate is not None else f"mo_{s}" for s in p.memory})
+        renv.update({s: f"in_{s}" for s in p.inputs})
+
+        def call(stage: str, xs: Mapping[str, str]) -> list[str]:
+            env2 = dict(renv)
+            env2.update(xs)
+            ds = [f"{stage}_{s}" for s in p.states]
+            os_ = [f"o_{o}" if stage == "k1" else "_" for o in p.outputs]
+            lhs = ", ".join(ds + os_)
+            e(f"{lhs}{',' if len(ds + os_) == 1 else ''} = rhs({self.bind('rhs', env2)})", b + 4)
+            return ds
+
+        x0 = {s: f"x_{s}" for s in p.states}
+        if self.method == "rk4":
+            call("k1", x0)
+            call("k2", {s: f"(x_{s} + 0.5 * dt * k1_{s})" for s in p.states})
+            call("k3", {s: f"(x_{s} + 0.5 * dt * k2_{s})" for s in p.states})
+            call("k4", {s: f"(x_{s} + dt * k3_{s})" for s in p.states})
+            for s in p.states:
+                e(f"x_{s} = x_{s} + dt / 6.0 * (k1_{s} + 2.0 * k2_{s} + 2.0 * k3_{s} + k4_{s})", b + 4)
+        else:
+            call("k1", x0)
+            vel = set(p.kinematics.values())
+            for s in p.states:   # velocities (and plain states) first ...
+                if s not in p.kinematics:
+                    e(f"x_{s} = x_{s} + k1_{s} * dt", b + 4)
+            for s, v in p.kinematics.items():   # ... then positions with the new velocity
+                e(f"x_{s} = x_{s} + x_{v} * dt", b + 4)
+            del vel
+        for s in p.states:
+            e(f"W[{R('x:' + s)}, i] = x_{s}", b + 4)
+        for s in p.inputs:
+            e(f"W[{R('i:' + s)}, i] = in_{s}", b + 4)
+        if p.peak is not None:
+            e(f"W[{R('o:' + p.peak[0])}, i] = o_{p.peak[0]}", b + 4)
 
     def metrics_loop(self, env, H, src: int, ind: int) -> None:
         """One copy of the health + metrics lane loop, reading bank ``src`` of the kept metrics and
