@@ -20,6 +20,8 @@ demo: $(STAMP)
 	$(BIN)/pamtune demo
 
 test: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks examples
+	$(BIN)/lint-imports
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)

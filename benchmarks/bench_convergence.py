@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
               f"IAE error vs RK4 at {s['ref_dt_s']:g} s [%] ({', '.join(LABELS)})\n")
         print("reference IAE [m s]: " + ", ".join(f"{v:.5g}" for v in s["ref_iae"])
               + f"; RK4 at {2 * s['ref_dt_s']:g} s differs by " + ", ".join(f"{v:+.3f}" for v in s["ref_self_err_pct"])
-              + f" % (single run), " + ", ".join(f"{v:+.3f}" for v in s["ref_mean_self_err_pct"])
+              + " % (single run), " + ", ".join(f"{v:+.3f}" for v in s["ref_mean_self_err_pct"])
               + f" % (mean of {s['k']}); spread of the reference over {s['k']} set-points 1 + j 1e-12: "
               + ", ".join(f"{v:.3f}" for v in s["ref_spread_pct"]) + " % (std)\n")
         print("| method | dt [s] | single run: errors [%] | max abs [%] | mean of k: errors [%] | max abs [%] |")

@@ -27,7 +27,6 @@ TARGET_MS = 1.0
 
 def measure(name: str, budget: int, batch: int, noisy: bool, seed: int, rec: bool = True) -> dict:
     """One run: returns ask+tell ms per evaluation and the time of one recommend()."""
-    d = 3
     opt = po.make(name, bounds=[(0.0, 5000.0), (0.0, 4000.0), (0.0, 20.0)], seed=seed,
                   noisy=noisy, budget=budget)
     rng = np.random.default_rng(seed)

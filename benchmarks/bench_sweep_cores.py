@@ -123,8 +123,10 @@ def dask_scaling(grid: str, duration: float | None, workdir: Path) -> dict:
                         "--workers", str(w), "--out", str(workdir / f"dask{w}.zarr"), "--json", *extra])
         s = r["summary"]
         # from the first chunk handed out: the cluster's start-up and the workers' kernel load excluded
-        out[w] = {"sweep_wall_s": s.get("wall_s") - s.get("setup_s", 0.0), "setup_s": s.get("setup_s"), "process_wall_s": r["wall_s"], "cpu_s_client": r["cpu_s"],
-                  "sims_per_s": s.get("simulations") / (s.get("wall_s") - s.get("setup_s", 0.0)), "chunks": s.get("n_chunks"), "load_before": r["load_before"],
+        out[w] = {"sweep_wall_s": s.get("wall_s") - s.get("setup_s", 0.0), "setup_s": s.get("setup_s"),
+                  "process_wall_s": r["wall_s"], "cpu_s_client": r["cpu_s"],
+                  "sims_per_s": s.get("simulations") / (s.get("wall_s") - s.get("setup_s", 0.0)),
+                  "chunks": s.get("n_chunks"), "load_before": r["load_before"],
                   "load_after": r["load_after"]}
     if out[1]["sweep_wall_s"] and out[2]["sweep_wall_s"]:
         out["speedup_2_vs_1"] = out[1]["sweep_wall_s"] / out[2]["sweep_wall_s"]

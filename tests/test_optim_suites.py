@@ -1,7 +1,6 @@
 """The bbob-noisy suite (pamtune.optim.suites): noise streams, regret, statistics, wins, CLI."""
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 from pathlib import Path

@@ -1,6 +1,5 @@
 """The batched simulator: backends agree, batches equal one-by-one, an independent ODE solution,
 early termination, failure flags, equilibrium and clear errors."""
-import math
 
 import numpy as np
 import pytest

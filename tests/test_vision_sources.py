@@ -1,9 +1,6 @@
 """Frame sources, the synthetic renderer and a video round trip."""
 from __future__ import annotations
 
-import math
-
-import cv2
 import numpy as np
 import pytest
 

@@ -3,7 +3,6 @@ would: real ``pamtune`` processes, real Zarr stores damaged on disk, a real clos
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import socket
 import subprocess

@@ -46,13 +46,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_json_flag(s)
     s.set_defaults(func=run)
 
-    # the dynamic fit needs the simulator; it is registered once its module exists
-    import importlib
-    import importlib.util
+    from .fit_dynamic import register as register_dynamic
 
-    if importlib.util.find_spec("pamtune.ident.dynamic_fit") is None:
-        return
-    importlib.import_module("pamtune.ident.dynamic_fit").register_cli(sub)
+    register_dynamic(sub)
 
 
 def _no_kind(args: argparse.Namespace) -> int:

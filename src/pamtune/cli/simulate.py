@@ -101,7 +101,6 @@ def trajectory_csv(res, params, gains: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
 
     from ..plants import PlantParams
     from ..sim import simulate

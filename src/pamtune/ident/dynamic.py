@@ -1049,7 +1049,9 @@ def fit_dynamic(recordings: Recording | Sequence[Recording] | str | Path, params
                 law: str | None = None, seed: int = 0, gains: Mapping[str, float] | None = None,
                 bounds: Mapping[str, tuple[float, float]] | None = None, noise_std: float | None = None,
                 pressure_noise_std: float | None = None, use_pressure: bool = True,
-                window_s: float | None = None, loop_noise_samples: int = 0, hac_lag_s: float | None = None, n_rough: int | None = None, n_global: int | None = None, n_starts: int = 3, max_iter: int = 25, fd_step: float = 0.02,
+                window_s: float | None = None, loop_noise_samples: int = 0, hac_lag_s: float | None = None,
+                n_rough: int | None = None, n_global: int | None = None, n_starts: int = 3, max_iter: int = 25,
+                fd_step: float = 0.02,
                 threads: int | None = None, backend: str | None = None,
                 progress: Callable[[str], None] | None = None) -> DynamicFit:
     """Fit plant parameters to recorded closed-loop step responses.

@@ -1,6 +1,8 @@
 """Marks a physics function as compilable into the simulator kernels.
 
-``@physics`` registers the function with numba (``register_jitable``; LLVM inlines it into the kernel. IR-level ``inline="always"`` made the first compile take 136 s instead of 4 s, for no speed gain):
+``@physics`` registers the function with numba (``register_jitable``; LLVM inlines it into the
+kernel. IR-level ``inline="always"`` made the first compile take 136 s instead of 4 s, for no
+speed gain):
 in Python the function stays a plain function (it works on NumPy arrays through the ufuncs it
 uses); when a numba-compiled kernel calls it, numba compiles it into the kernel. A GPU backend
 (numba.cuda) can compile the same functions, so the physics is written once.

@@ -14,7 +14,6 @@ an Optuna sampler.
 from __future__ import annotations
 
 import importlib
-import math
 from typing import Any, Sequence
 
 import numpy as np

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import importlib.util
 import warnings
-from collections import deque
 from typing import Any
 
 import numpy as np

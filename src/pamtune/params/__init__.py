@@ -17,7 +17,7 @@ import math
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Mapping
 
 from ..errors import ConfigError
 from .spec import FIELD_BY_KEY, FIELDS, SECTIONS, Field

@@ -61,9 +61,12 @@ FIELDS: list[Field] = [
     F("muscle", "initial_length_m", 0.127, "m", 1e-3, 10.0, doc="length l0 at the load's initial coordinate", reason=T1),
     F("muscle", "thread_length_m", 0.145, "m", 1e-3, 10.0, doc="unrolled braid-thread length L", reason=T1),
     F("muscle", "turns", 1.6, "-", 0.05, 100.0, doc="turns n of one thread around the muscle", reason=T1),
-    F("muscle", "braid_stiffness_n_per_m", 3.0e6, "N/m", 0.0, 1e10, doc="braid axial stiffness k_b beyond l_rest (eq 6.1, sign fixed)", reason=T1),
+    F("muscle", "braid_stiffness_n_per_m", 3.0e6, "N/m", 0.0, 1e10,
+      doc="braid axial stiffness k_b beyond l_rest (eq 6.1, sign fixed)", reason=T1),
     F("muscle", "damping_n_s_per_m", 100.0, "N s/m", 0.0, 1e5, doc="dashpot c in parallel with the muscle",
-      reason="not given (thesis: determined experimentally); 100 N s/m makes the thesis Table 2 gains give the published kind of response (no sustained oscillation, IAE 1.9e-3 m s vs 1.6e-3 in Table 3); 10 N s/m leaves a large limit cycle. Identify yours with `pamtune fit dynamic`"),
+      reason="not given (thesis: determined experimentally); 100 N s/m makes the thesis Table 2 gains give the "
+             "published kind of response (no sustained oscillation, IAE 1.9e-3 m s vs 1.6e-3 in Table 3); "
+             "10 N s/m leaves a large limit cycle. Identify yours with `pamtune fit dynamic`"),
     # --- gas (6.2-6.5)
     F("gas", "temperature_k", 293.15, "K", 1.0, 2000.0, doc="gas temperature T (isothermal)", reason=T1),
     F("gas", "gas_constant_j_per_kg_k", 287.058, "J/(kg K)", 1.0, 1e5, doc="specific gas constant R", reason=T1),
@@ -88,7 +91,8 @@ FIELDS: list[Field] = [
     F("valve", "empirical_f", 0.0, "-", 0.0, 10.0, doc="eq 6.6 exponent part f", reason="not given; see empirical_s"),
     # --- PWM (6.3)
     F("pwm", "frequency_hz", 100.0, "Hz", 0.1, 1e5, doc="PWM modulation frequency f_mod of both valves",
-      reason="not given; 100 Hz is well within a fast valve's switching rate and gives 100 physics steps (1 % duty resolution) per period at dt = 1e-4 s"),
+      reason="not given; 100 Hz is well within a fast valve's switching rate and gives 100 physics steps "
+             "(1 % duty resolution) per period at dt = 1e-4 s"),
     F("pwm", "start_phase", "on", "", choices=("on", "off"), kernel=False,
       doc="phase a PWM burst starts with (at t = 0 and whenever a valve's duty leaves 0): 'on' = the on-time d/f first, "
           "'off' = the off-time (1-d)/f first (a dead time; pamtune before issue 10)",
@@ -111,7 +115,9 @@ FIELDS: list[Field] = [
     F("load", "spring_rest_angle_deg", 60.0, "deg", -360.0, 360.0, doc="arm: rest angle of the return spring",
       reason="chosen below the initial angle so the spring preloads the vented muscle's braid"),
     F("load", "joint_damping_n_m_s_per_rad", 1.0, "N m s/rad", 0.0, 1e3, doc="arm: joint viscous friction",
-      reason="chosen: with 0.02 (bare bearings) the 30 Hz camera loop with 66 ms of dead time cannot damp the arm (best random-search IAE 11 deg s with 12-50 % overshoot); 1.0 (a damped joint, as rehabilitation devices have) allows ~4 % overshoot"),
+      reason="chosen: with 0.02 (bare bearings) the 30 Hz camera loop with 66 ms of dead time cannot damp the arm "
+             "(best random-search IAE 11 deg s with 12-50 % overshoot); 1.0 (a damped joint, as rehabilitation "
+             "devices have) allows ~4 % overshoot"),
     F("load", "initial_angle_deg", 83.0, "deg", -360.0, 360.0, doc="arm: initial joint angle (muscle at initial length)",
       reason="the thesis's bench step 83 -> 105 deg (6.8.2.2)"),
     # --- controller (6.5, 6.6)

@@ -27,7 +27,8 @@ __all__ = ["PLANT", "N_PLAYS"]
 N_PLAYS = 4
 
 HYSTERESIS_FIELDS = (
-    Field("hysteresis", "radius_pa", 5.0e4, "Pa", 0.0, 1e7, doc="mean play radius of the PI operator (pressure equivalent of the braid friction)",
+    Field("hysteresis", "radius_pa", 5.0e4, "Pa", 0.0, 1e7,
+          doc="mean play radius of the PI operator (pressure equivalent of the braid friction)",
           reason="rig A's loop is about 7 mm wide at 3 bar and its stroke moves about 7 mm per bar: the branches are "
                  "about 1 bar apart, i.e. 2 r = 1e5 Pa"),
     Field("hysteresis", "spread", 0.5, "-", 0.0, 1.0, doc="relative spread of the play radii (0: one sharp play)",

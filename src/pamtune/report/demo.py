@@ -196,7 +196,9 @@ def step_spread(p: ParameterSet, rep: DemoReport, n: int = 4096, seed: int = 0) 
     rep.facts["spread"] = {"n": n, "wall_s": wall, "instance_steps_per_s": steps / wall,
                            "best_iae": float(iae[best[0]]), "best_gains": X[best[0]].tolist(),
                            "median_iae": float(np.median(finite)),
-                           "flagged": {k: int(np.sum(res.status == c)) for c, k in enumerate(("ok", "crossed", "capped", "diverged", "geometry")) if np.any(res.status == c)}}
+                           "flagged": {k: int(np.sum(res.status == c))
+                                       for c, k in enumerate(("ok", "crossed", "capped", "diverged", "geometry"))
+                                       if np.any(res.status == c)}}
     rows = [[f"best {k + 1}", *X[i].tolist(), float(iae[i])] for k, i in enumerate(best)]
     rep.sections.append(
         "## 2. A spread of alternatives\n\n"

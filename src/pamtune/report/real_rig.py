@@ -147,7 +147,8 @@ def step_real_rig(p: Any, rep: Any, budget: int = 120, seed: int = 0) -> None:
         + "). Not represented: " + ("; ".join(m.not_represented) or "nothing") + ". The muscle's damping is not "
         "identified by a quasi-static recording (the set's value is kept).\n\n"
         f"4. **Tune** (`pamtune tune {fitted_path.name} --budget {budget}`: optimiser {DEFAULT}, {t_tune:.1f} s, bounds "
-        f"from the set: " + ", ".join(f"{k} {v[0]:g}-{v[1]:g}" for k, v in bx.items()) + f"): {g}: IAE {1e3 * runs['tuned'].metrics['iae']:.3g} mm s, overshoot "
+        f"from the set: " + ", ".join(f"{k} {v[0]:g}-{v[1]:g}" for k, v in bx.items())
+        + f"): {g}: IAE {1e3 * runs['tuned'].metrics['iae']:.3g} mm s, overshoot "
         f"{runs['tuned'].metrics['overshoot_pct']:.1f} %, against {1e3 * facts['iae_own']:.3g} mm s "
         f"with the set's gains ({', '.join(f'{k} = {v:g}' for k, v in own.items())}), on a "
         f"{1e3 * float(params['scenario.setpoint']):.0f} mm step. For scale: the best of 2048 log-uniform random "

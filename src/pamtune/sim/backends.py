@@ -19,7 +19,6 @@ nothing in the physics needs to change.
 from __future__ import annotations
 
 import os
-import sys
 import threading
 from typing import Any, Callable
 

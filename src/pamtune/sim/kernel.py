@@ -243,7 +243,8 @@ def lane_plant(W, i, t, dt, method, law, stop_cross, cap_metric):
     """Advance lane ``i`` from ``t`` to ``t + dt``: PWM, valves, plant, health, objectives.
 
     Written without early exits (every store unconditional, conditions as selects, combined with
-    bitwise ``&`` rather than short-circuit ``and``) so that the compiled lane loop vectorises. A lane that has stopped keeps integrating, but its results
+    bitwise ``&`` rather than short-circuit ``and``) so that the compiled lane loop vectorises. A lane
+    that has stopped keeps integrating, but its results
     are frozen.
     """
     fdt = W[I_FPWM, i] * dt

@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from ..io import jsonable
+
 __all__ = ["TuneResult", "THESIS_GAINS"]
 
 #: The thesis's SA results (Table 2: direct penalisation; Table 3: IAE, score in 1e-4 units there).
@@ -39,9 +41,9 @@ def _mean_ci(c: np.ndarray) -> dict[str, Any]:
     return {**out, "mean": m, "ci": [m - h, m + h]}
 
 
-def _f(v: float) -> float | str:
-    v = float(v)
-    return v if math.isfinite(v) else ("inf" if v > 0 else ("-inf" if v < 0 else "nan"))
+def _f(v: float) -> float | str | None:
+    """A float in the JSON convention of :mod:`pamtune.io` (NaN -> None, ±inf -> "inf"/"-inf")."""
+    return jsonable(float(v))
 
 
 def _dep_json(d: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -330,12 +332,10 @@ class TuneResult:
         dict
             Paths by kind.
         """
-        import json
-
         import matplotlib.pyplot as plt
 
         from .. import simulate
-        from ..cli._common import _clean, _default
+        from ..io import write_json
         from ..report.plots import plot_response
 
         os.makedirs(out_dir, exist_ok=True)
@@ -367,8 +367,7 @@ class TuneResult:
         d = self.to_dict()
         d["convergence"] = {k: v.tolist() for k, v in conv.items()}
         paths["json"] = os.path.join(out_dir, "result.json")
-        with open(paths["json"], "w") as fh:
-            json.dump(_clean(json.loads(json.dumps(d, default=_default))), fh, indent=1)
+        write_json(d, paths["json"], indent=1)
         md = self.summary_markdown({k: v for k, v in paths.items() if v.endswith(".png")})
         paths["summary"] = os.path.join(out_dir, "summary.md")
         with open(paths["summary"], "w") as fh:

@@ -23,13 +23,16 @@ import re
 import socket
 import sys
 import time
-from typing import Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
 from ..errors import ConfigError, PamtuneError
 from .evaluator import Evaluator, NoiseSpec, SimEvaluator
 from .storage import StudyStore, TrialRecord
+
+if TYPE_CHECKING:
+    from .result import TuneResult
 
 __all__ = ["Study", "StudyMismatchError", "StudyFailedError", "tune", "default_study_name", "parse_bounds",
            "DEFAULT_BOUNDS", "trial_id_for"]
@@ -448,7 +451,8 @@ class Study:
                 reasons[w] = reasons.get(w, 0) + 1
         top = sorted(reasons.items(), key=lambda kv: -kv[1])
         text = "; ".join(f"{k} x{v}" + (f", e.g. {self._fail_example[k][len(k):].strip(' ()')}"
-                                        if self._fail_example.get(k, k) != k else "") for k, v in top[:5]) + (f"; {len(top) - 5} more reasons" if len(top) > 5 else "")
+                                        if self._fail_example.get(k, k) != k else "") for k, v in top[:5])
+        text += f"; {len(top) - 5} more reasons" if len(top) > 5 else ""
         self.store.set_attr("recommended", {"gains": None, "rule": None, "n_evals": n, "time": time.time(),
                                             "owner": self._owner(), "finished": True,
                                             "failed": "no finite evaluation", "reasons": reasons})
