@@ -1,12 +1,16 @@
 # Two commands do everything on a fresh machine:
 #   make demo   - create .venv on first use, install pamtune, run `pamtune demo`
 #   make test   - the same set-up, then the whole test suite
+# Both compile the shipped parameter sets' simulators first (`make precompile`: once per machine
+# and version, one process per core, ~1 min on 2 cores; a cached one loads in ~0.5 s), so the first
+# `pamtune simulate`/`tune` does not wait for a compile. The cache is $$PAMTUNE_CACHE_DIR or
+# ~/.cache/pamtune/harness.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench venv clean
+.PHONY: demo test bench venv precompile clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,10 +20,13 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-demo: $(STAMP)
+precompile: $(STAMP)
+	$(BIN)/python -m pamtune.plants.precompile
+
+demo: precompile
 	$(BIN)/pamtune demo
 
-test: $(STAMP)
+test: precompile
 	$(BIN)/ruff check src tests benchmarks examples
 	$(BIN)/lint-imports
 	$(BIN)/python -m pytest -q
