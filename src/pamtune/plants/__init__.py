@@ -198,6 +198,10 @@ class PlantBatchResult(BatchResult):
         pk = self.plant.peak if self.plant is not None else None
         if pk is not None and pk[1] not in m:
             m[pk[1]] = m["max_pressure_pa"]
+        from ..sim.harness import OUT_FIELDS, SWITCH_FIELD
+        if self.data.shape[1] > len(OUT_FIELDS) and SWITCH_FIELD not in m:   # count_switches=True
+            m[SWITCH_FIELD] = self.data[:, len(OUT_FIELDS)]
+            m["switches_per_s"] = m[SWITCH_FIELD] / self.duration_s
         return m
 
     def signal(self, name: str) -> np.ndarray:
@@ -259,7 +263,9 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
                    seeds: np.ndarray | None = None, stop_on_cross: bool = False, cap: float | np.ndarray | None = None,
                    initial_y: Any = None, duration_s: float | None = None, dt_s: float | None = None,
                    method: str | None = None, n: int | None = None, inputs: Mapping[str, Any] | None = None,
-                   width: int | None = None, scenario: Any = None, **per_instance: Any) -> PlantBatchResult:
+                   width: int | None = None, scenario: Any = None, law: str | None = None, policy: Any = None,
+                   policy_weights: Any = None, policy_index: Any = None, count_switches: bool = False,
+                   **per_instance: Any) -> PlantBatchResult:
     """Simulate many closed-loop instances of any plant on the compiled harness.
 
     The arguments are those of :func:`pamtune.simulate_batch` (same meaning), plus
@@ -276,6 +282,18 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
         Set-point profile, initial state, duration and replayed input (default: the set's step;
         ``None`` and a plain step run the same compiled code). Its set-point, step time and initial
         fields override the set's; explicit keywords (``duration_s``, per-instance inputs) win.
+    law : {"pid", "mlp"}, optional
+        The controller law (default ``"mlp"`` when ``policy`` is given, else ``"pid"``).
+    policy : pamtune.control.policy.Policy or MLPSpec, optional
+        The MLP policy (``law="mlp"``): its shape and scales, and its weights unless
+        ``policy_weights`` is given.
+    policy_weights : array (k, n_weights), optional
+        ``k`` weight vectors (a population): instance ``i`` runs row ``policy_index[i]``.
+    policy_index : int array (n,), optional
+        Default: ``arange(n)`` when ``k == n``, zeros when ``k == 1``.
+    count_switches : bool
+        Also count on/off valve switches (or command reversals): metrics ``switches`` and
+        ``switches_per_s`` (:data:`pamtune.sim.harness.SWITCH_FIELD`).
 
     Returns
     -------
@@ -316,10 +334,19 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
         maxd = max(maxd, int(d.max()) if d.size else 0)
     opts0[H.OPT_NAMES.index("ncbuf")] = maxd + 1
     sw = {k: p[k] for k in pl.switches}
+    law = law or ("mlp" if policy is not None else "pid")
+    pol_extra: tuple = ()
+    if law == "mlp":
+        from ..control.policy import policy_batch
+        spec, Wpol, vals["pidx"] = policy_batch(policy, policy_weights, policy_index, nb)
+        pol_extra = (np.ascontiguousarray(Wpol.reshape(-1)), spec.scales())
+    elif law != "pid":
+        raise ConfigError("controller.law", law, "'pid' or 'mlp'")
     c = H.compile_plant(pl, method=meth, switches=sw, anti_windup=p["controller.anti_windup"] == "clamp",
                         d_on_meas=p["controller.derivative"] == "measurement",
                         correction={"none": 0, "exp": 1}[p["controller.correction"]], width=width,
-                        scenario=None if scn is None or scn.is_plain_step else scn.kind)
+                        scenario=None if scn is None or scn.is_plain_step else scn.kind,
+                        law=spec if law == "mlp" else "pid", count_switches=count_switches)
     P = np.empty((nb, len(c.columns)))
     for j, name in enumerate(c.columns):
         P[:, j] = vals[name]
@@ -331,10 +358,10 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
         seeds = np.ascontiguousarray(np.asarray(seeds).astype(np.uint64, casting="unsafe").reshape(-1))
         if seeds.shape[0] != nb:
             raise ConfigError("seeds", f"{seeds.shape[0]} seeds", f"one per instance ({nb})")
-    out = np.empty((nb, len(H.OUT_FIELDS)))
+    out = np.empty((nb, c.n_out))
     n_rec = int(opts0[H.OPT_NAMES.index("n_rec")])
     rec = np.empty((nb, max(n_rec, 1), len(c.signals)))
-    extra = () if scn is None or scn.is_plain_step else scn.arrays()
+    extra = (() if scn is None or scn.is_plain_step else scn.arrays()) + pol_extra
     H.run_compiled(c, P, opts0, dt, seeds, out, rec, threads=threads, extra=extra)
     sp = np.array(vals[ident("scenario.setpoint")], dtype=float)
     res = PlantBatchResult(p, all_inputs, out, float(opts0[0] * dt), sp, rec if rec_every > 0 else None,
