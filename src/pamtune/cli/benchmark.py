@@ -28,10 +28,10 @@ def _int_list(text: str, field: str) -> list[int]:
 
 def run_noisy(args: argparse.Namespace) -> int:
     """Run ``pamtune benchmark noisy``."""
-    import json
     import os
     import sys
 
+    from ..io import write_json
     from ..optim.benchmark import load_journal, markdown_table, plot_regret, run_benchmark, summarise
 
     if args.suite == "bbob-noisy":  # COCO f101-f130 (pamtune.optim.suites, area: optimisers)
@@ -85,8 +85,7 @@ def run_noisy(args: argparse.Namespace) -> int:
                            "summary": rows}
     if args.out:
         os.makedirs(args.out, exist_ok=True)
-        with open(os.path.join(args.out, "results.json"), "w") as fh:
-            json.dump({**out, "runs": res["runs"]}, fh, indent=1, default=float)
+        write_json({**out, "runs": res["runs"]}, os.path.join(args.out, "results.json"), indent=1)
         with open(os.path.join(args.out, "table.md"), "w") as fh:
             fh.write(table + "\n")
         out["plots"] = plot_regret(rows, args.out)

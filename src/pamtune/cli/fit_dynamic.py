@@ -108,12 +108,8 @@ def run(args: argparse.Namespace) -> int:
         fit.plot(args.plot)
         out["plot"] = str(args.plot)
     if args.out:
-        out["out"] = str(fit.write_toml(args.out, source=",".join(args.recording)))
-        if out["problems"]:  # the file says so too: a later reader sees the verdict
-            from ..ident.static_fit import _toml_value
-            with open(out["out"], "a") as fh:
-                fh.write("\n[fit.verdict]\ntrusted = false\nproblems = ["
-                         + ", ".join(_toml_value(m) for m in out["problems"]) + "]\n")
+        # a fit that cannot be trusted says so in the file too ([fit.verdict]): a later reader sees it
+        out["out"] = str(fit.write_toml(args.out, source=",".join(args.recording), problems=out["problems"]))
     from .fit import report_problems
     if args.json:
         print_json(out)

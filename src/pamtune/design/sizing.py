@@ -450,7 +450,7 @@ def write_design_toml(res: DesignResult, path: str | Path, which: int = 0) -> Pa
     starts at its rest length), ``[supply]`` at the design's maximum pressure and a ``[design]``
     table with materials and predicted performance. :func:`pamtune.load_params` reads it (the
     fields it does not set come from the default set)."""
-    from ..ident.static_fit import write_toml
+    from ..io import write_toml
 
     if not res.designs:
         raise ConfigError("--out", str(path), "a feasible design to write (nothing fits)")

@@ -897,23 +897,24 @@ class DynamicFit:
                 "correlation": self.correlation.tolist(), "rank_deficient": self.rank_deficient,
                 "stages": dict(self.stages)}
 
-    def to_toml(self, source: str = "") -> str:
+    def to_toml(self, source: str = "", problems: Sequence[str] = ()) -> str:
         """The fitted parameter set as TOML (loadable by :func:`pamtune.load_params`), with a
-        ``[fit]`` table of the estimates, standard errors and fit errors."""
-        from .static_fit import _toml_value
+        ``[fit]`` table of the estimates, standard errors and fit errors, and a
+        ``[fit.verdict]`` (``trusted = false``, ``problems``) when ``problems`` are given."""
+        from ..io import dumps_toml
 
-        lines = [self.params.to_toml().rstrip("\n"), "", "[fit]", 'kind = "dynamic"',
-                 f"source = {_toml_value(source)}", f"law = {_toml_value(self.law)}",
-                 f"rms_position = {_toml_value(self.rms['position'])}",
-                 f"rms_pct_of_step = {_toml_value(self.rms_pct['all'])}",
-                 f"reduced_chi2 = {_toml_value(self.reduced_chi2)}",
-                 f"n_simulations = {self.n_simulations}", "", "[fit.stderr]"]
-        lines += [f'"{k}" = {_toml_value(v)}' for k, v in self.stderr.items()]
-        return "\n".join(lines) + "\n"
+        fit: dict[str, Any] = {"kind": "dynamic", "source": source, "law": self.law,
+                               "rms_position": self.rms["position"], "rms_pct_of_step": self.rms_pct["all"],
+                               "reduced_chi2": self.reduced_chi2, "n_simulations": self.n_simulations,
+                               "stderr": dict(self.stderr)}
+        if problems:
+            fit["verdict"] = {"trusted": False, "problems": list(problems)}
+        return self.params.to_toml().rstrip("\n") + "\n\n" + dumps_toml({"fit": fit})
 
-    def write_toml(self, path: str | Path, source: str = "") -> Path:
+    def write_toml(self, path: str | Path, source: str = "", problems: Sequence[str] = ()) -> Path:
+        """Write :meth:`to_toml` to ``path``; returns the path."""
         p = Path(path)
-        p.write_text(self.to_toml(source))
+        p.write_text(self.to_toml(source, problems))
         return p
 
     def plot(self, path: str | Path | None = None):

@@ -594,45 +594,6 @@ def plot_fit(model: StaticForceModel, data: ForceMap, train: np.ndarray | None, 
     return path
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    s = str(v).replace("\\", "\\\\").replace('"', '\\"')
-    return f'"{s}"'
-
-
-def write_toml(tables: Mapping[str, Mapping[str, Any]], path: str | Path, header: str = "") -> Path:
-    """Write nested ``{"table": {"key": value}}`` (one level of sub-tables by dotted names)."""
-    lines = [f"# {h}" for h in header.splitlines()] if header else []
-    for tname, tab in tables.items():
-        if tab is None:
-            continue
-        lines.append(f"\n[{tname}]")
-        for k, v in tab.items():
-            if isinstance(v, Mapping):
-                continue
-            lines.append(f"{k} = {_toml_value(v)}")
-        for k, v in tab.items():
-            if isinstance(v, Mapping):
-                lines.append(f"\n[{tname}.{k}]")
-                for kk, vv in v.items():
-                    lines.append(f"{kk} = {_toml_value(vv)}")
-    path = Path(path)
-    path.write_text("\n".join(lines).lstrip("\n") + "\n")
-    return path
-
-
 def write_params_toml(fit: FitResult, path: str | Path, source: str = "") -> Path:
     """Write the fitted parameters as a TOML fragment.
 
@@ -661,4 +622,6 @@ def write_params_toml(fit: FitResult, path: str | Path, source: str = "") -> Pat
         if "rest_length_m" in frag:
             frag["initial_length_m"] = frag["rest_length_m"]
         tables = {"muscle": frag, **tables}
+    from ..io import write_toml
+
     return write_toml(tables, path, header=f"pamtune fit static ({fit.model.name})")

@@ -617,9 +617,10 @@ def write_outputs(result: dict[str, Any], rows: Sequence[dict[str, Any]], table:
     """Write ``results.json`` (summary + config, runs in ``runs.jsonl`` when journaled),
     ``table.md`` and the ECDF PNGs into ``out_dir``; returns the plot paths."""
     os.makedirs(out_dir, exist_ok=True)
-    with open(os.path.join(out_dir, "results.json"), "w") as fh:
-        json.dump({"config": result["config"], "not_installed": result.get("not_installed", {}),
-                   "summary": list(rows)}, fh, indent=1, default=float)
+    from ..io import write_json
+
+    write_json({"config": result["config"], "not_installed": result.get("not_installed", {}),
+                "summary": list(rows)}, os.path.join(out_dir, "results.json"), indent=1)
     with open(os.path.join(out_dir, "table.md"), "w") as fh:
         fh.write(table + "\n")
     return plot_ecdf(result, out_dir)
@@ -687,8 +688,10 @@ def run_from_args(args: Any) -> int:
     table = markdown_bbob(rows, res.get("not_installed"), args.reference)
     plots = write_outputs(res, rows, table, args.out) if args.out else []
     if args.json:
-        print(json.dumps({"config": res["config"], "not_installed": res["not_installed"],
-                          "summary": rows, "plots": plots}, default=float, indent=1))
+        from ..io import dumps_json
+
+        print(dumps_json({"config": res["config"], "not_installed": res["not_installed"],
+                          "summary": rows, "plots": plots}, indent=1))
     else:
         print(table)
         if plots:

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ..errors import ConfigError
+from ..io import toml_value
 from .spec import FIELD_BY_KEY, FIELDS, SECTIONS, Field
 
 #: Top-level tables a config may carry for other commands; kept verbatim in ``extra``.
@@ -132,7 +133,7 @@ class ParameterSet(Mapping[str, Any]):
             out.append(f"\n[{s}]")
             for f in FIELDS:
                 if f.section == s:
-                    out.append(f"{f.name} = {_toml_value(self._data[f.key])}" + (f"  # {f.unit}" if f.unit else ""))
+                    out.append(f"{f.name} = {toml_value(self._data[f.key])}" + (f"  # {f.unit}" if f.unit else ""))
         return "\n".join(out) + "\n"
 
     def table(self) -> list[dict[str, Any]]:
@@ -142,16 +143,6 @@ class ParameterSet(Mapping[str, Any]):
 
     def __repr__(self) -> str:
         return f"ParameterSet({self.name!r}, load={self._data['load.type']!r})"
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    return repr(float(v))
 
 
 def available_sets() -> list[str]:

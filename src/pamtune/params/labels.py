@@ -229,36 +229,11 @@ def field_rows(params: Any) -> list[dict[str, Any]]:
 
 def extra_toml(params: Any) -> str:
     """The set's ``[meta]``, ``[labels]`` and ``[tuning]`` tables as TOML (for ``params write``)."""
-    from . import _toml_value
+    from ..io import dumps_toml
 
-    out = []
-    for name in ("meta", "labels", "tuning"):
-        tab = (getattr(params, "extra", {}) or {}).get(name)
-        if not tab:
-            continue
-        flat = {k: v for k, v in tab.items() if not isinstance(v, Mapping)}
-        sub = {k: v for k, v in tab.items() if isinstance(v, Mapping)}
-        out.append(f"\n[{name}]")
-        for k, v in flat.items():
-            out.append(f"{k} = {_value(v, _toml_value)}")
-        for k, v in sub.items():
-            if name == "tuning":  # bounds: an inline table of pairs
-                out.append(f"{k} = {{" + ", ".join(f"{kk} = {_value(vv, _toml_value)}" for kk, vv in v.items()) + "}")
-            else:
-                out.append(f"\n[{name}.{k}]")
-                for kk, vv in v.items():
-                    out.append(f"{_key(kk)} = {_value(vv, _toml_value)}")
-    return "\n".join(out) + ("\n" if out else "")
-
-
-def _key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() else '"' + k + '"'
-
-
-def _value(v: Any, scalar: Any) -> str:
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_value(x, scalar) for x in v) + "]"
-    return scalar(v)
+    doc = {name: tab for name in ("meta", "labels", "tuning")
+           if (tab := (getattr(params, "extra", {}) or {}).get(name))}
+    return "\n" + dumps_toml(doc) if doc else ""
 
 
 __all__ = ["Labels", "labels_for", "field_rows", "extra_toml", "output_range", "check_setpoint", "LOAD_DEFAULTS"]

@@ -59,6 +59,7 @@ from typing import Any, Callable, Iterator, Mapping
 import numpy as np
 
 from ..errors import ConfigError
+from ..io import toml_value
 from ..models._jit import physics_inline
 from ..params.spec import FIELD_BY_KEY, Field
 
@@ -312,7 +313,7 @@ class PlantParams(Mapping[str, Any]):
             for f in self.plant.fields:
                 if f.section == s:
                     v = self._data[f.key]
-                    txt = f'"{v}"' if isinstance(v, str) else (str(v) if isinstance(v, int) else repr(float(v)))
+                    txt = toml_value(v if isinstance(v, (str, int)) else float(v))
                     out.append(f"{f.name} = {txt}" + (f"  # {f.unit}" if f.unit else ""))
         return "\n".join(out) + "\n"
 

@@ -17,7 +17,6 @@ Steps (each writes its figures into the report folder and a section of ``README.
 """
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +24,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..io import write_json
 from ..params import ParameterSet, load_params
 
 #: Gain box of the demo for Table 1 (the thesis's SA search area); other sets use their own
@@ -362,6 +362,6 @@ def run_demo(out_dir: str | Path = "reports/demo", params: str | ParameterSet = 
             + ("" if p.name == "thesis-table1" else f" --config {p.source if p.source and not p.source.startswith('<') else p.name}")
             + (f" --steps {','.join(steps)}" if tuple(steps) != tuple(STEPS) else "") + "`.\n\n")
     (out / "README.md").write_text(head + "\n".join(rep.sections))
-    (out / "summary.json").write_text(json.dumps(rep.to_dict(), indent=2, default=float))
+    write_json(rep.to_dict(), out / "summary.json")
     rep.files["summary"] = "README.md"
     return rep

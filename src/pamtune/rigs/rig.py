@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ..errors import ConfigError
+from ..io import dumps_toml
 from ..models.force_models import available_models, model_class
 from .recording import RecordingSpec
 
@@ -236,7 +237,7 @@ class Rig:
         d["per_recording"] = {"names": list(self.per_recording)}
         if fitted:
             d["fitted"] = dict(fitted)
-        return dumps_toml(d)
+        return dumps_toml(d)  # pamtune.io: the one TOML writer
 
 
 def load_rig(path: str | Path) -> Rig:
@@ -366,52 +367,3 @@ def _num(key: str, v: Any, source: str | None) -> float:
         unit = DEFAULTS.get(key, (0, "", ""))[1]
         raise ConfigError(key, v, f"a finite number [{unit}]", source)
     return float(v)
-
-
-# ---------------------------------------------------------------------------------------------
-def _tv(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_tv(x) for x in v) + "]"
-    if isinstance(v, Mapping):
-        return "{" + ", ".join(f"{_tk(k)} = {_tv(x)}" for k, x in v.items()) + "}"
-    if v is None:
-        return '"none"'
-    return _tv(float(v))
-
-
-def _tk(k: str) -> str:
-    import re
-
-    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else '"' + k + '"'
-
-
-def dumps_toml(d: Mapping[str, Any]) -> str:
-    """Minimal TOML writer for nested tables of scalars, lists and inline tables."""
-    lines: list[str] = []
-
-    def table(prefix: str, t: Mapping[str, Any]) -> None:
-        scalars = [(k, v) for k, v in t.items() if not isinstance(v, Mapping)]
-        subs = [(k, v) for k, v in t.items() if isinstance(v, Mapping)]
-        if prefix and (scalars or not subs):
-            lines.append(f"[{prefix}]")
-        for k, v in scalars:
-            lines.append(f"{_tk(k)} = {_tv(v)}")
-        if scalars:
-            lines.append("")
-        for k, v in subs:
-            table(f"{prefix}.{_tk(k)}" if prefix else _tk(k), v)
-
-    table("", d)
-    return "\n".join(lines) + "\n"

@@ -35,6 +35,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..errors import ConfigError
+from ..io import jsonable
 
 __all__ = ["storage_url", "open_storage", "StudyStore", "TrialRecord", "MEMORY"]
 
@@ -133,9 +134,10 @@ class TrialRecord:
     number: int = -1
 
 
-def _json_float(v: float) -> float | None:
-    v = float(v)
-    return v if math.isfinite(v) else None
+def _json_float(v: float) -> float | str | None:
+    """A float in pamtune.io's JSON convention (NaN -> None, ±inf -> "inf"/"-inf"; read back by
+    :meth:`StudyStore.records`: ``None`` -> NaN, the strings by ``float``)."""
+    return jsonable(float(v))
 
 
 class StudyStore:

@@ -20,7 +20,6 @@ of each block).
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 import time
@@ -31,6 +30,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..errors import ConfigError
+from ..io import write_json, write_toml
 from ..params import ParameterSet
 
 __all__ = ["step_pairs", "tune_schedule", "ScheduleResult", "evaluate_steps", "compare_schedule",
@@ -253,10 +253,6 @@ def tune_schedule(params: ParameterSet, points: Sequence[float], *, pairs: str =
                                 "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None})
 
 
-def _toml_str(s: str) -> str:
-    return '"' + str(s).replace("\\", "\\\\").replace('"', '\\"') + '"'
-
-
 def write_table(result: ScheduleResult, out_dir: str | Path) -> dict[str, str]:
     """Write ``schedule.csv`` and ``schedule.toml`` (readable by ``ScheduledGains.from_table``)."""
     from ..control.schedule import direction
@@ -270,21 +266,19 @@ def write_table(result: ScheduleResult, out_dir: str | Path) -> dict[str, str]:
         for (a, b), g, c, n in zip(result.steps, result.gains, result.costs, result.evaluations):
             w.writerow([repr(a), repr(b), direction(a, b), repr(float(g[0])), repr(float(g[1])), repr(float(g[2])),
                         repr(float(c)), int(n)])
-    lines = ["# pamtune gain-scheduling table (pamtune schedule)", "[meta]",
-             f"objective = {_toml_str(result.objective)}", f"optimizer = {_toml_str(result.optimizer)}",
-             f"budget = {result.budget}", f"pairs = {_toml_str(result.pairs)}",
-             f"unit = {_toml_str(result.meta.get('unit', ''))}", f"config = {_toml_str(result.meta.get('config', ''))}",
-             "points = [" + ", ".join(repr(p) for p in result.points) + "]",
-             "bounds = [" + ", ".join(f"[{lo!r}, {hi!r}]" for lo, hi in result.bounds) + "]"]
+    meta: dict[str, Any] = {"objective": result.objective, "optimizer": result.optimizer, "budget": result.budget,
+                            "pairs": result.pairs, "unit": result.meta.get("unit", ""),
+                            "config": result.meta.get("config", ""), "points": [float(p) for p in result.points],
+                            "bounds": [[float(lo), float(hi)] for lo, hi in result.bounds]}
     if result.single_gains is not None:
-        lines.append("single_gains = [" + ", ".join(repr(float(v)) for v in result.single_gains) + "]")
-        lines.append(f"single_mean_{result.objective} = {result.single_cost!r}")
-    for (a, b), g, c, n in zip(result.steps, result.gains, result.costs, result.evaluations):
-        lines += ["", "[[entry]]", f"y_from = {a!r}", f"y_to = {b!r}", f"direction = {_toml_str(direction(a, b))}",
-                  f"kp = {float(g[0])!r}", f"ki = {float(g[1])!r}", f"kd = {float(g[2])!r}",
-                  f"{result.objective} = {float(c)!r}" if math.isfinite(c) else f"{result.objective} = inf",
-                  f"evaluations = {int(n)}"]
-    toml_p.write_text("\n".join(lines) + "\n")
+        meta["single_gains"] = [float(v) for v in result.single_gains]
+        meta[f"single_mean_{result.objective}"] = float(result.single_cost)
+    entries = [{"y_from": float(a), "y_to": float(b), "direction": direction(a, b), "kp": float(g[0]),
+                "ki": float(g[1]), "kd": float(g[2]),
+                result.objective: float(c) if math.isfinite(c) else math.inf,  # a failed pair: inf
+                "evaluations": int(n)}
+               for (a, b), g, c, n in zip(result.steps, result.gains, result.costs, result.evaluations)]
+    write_toml({"meta": meta, "entry": entries}, toml_p, header="pamtune gain-scheduling table (pamtune schedule)")
     return {"csv": str(csv_p), "toml": str(toml_p)}
 
 
@@ -429,6 +423,6 @@ def write_report(params: ParameterSet, result: ScheduleResult, comparison: Mappi
     L += ["", "Files: schedule.csv, schedule.toml (load with `ScheduledGains.from_table`), evaluation.csv, report.png."]
     md = d / "report.md"
     md.write_text("\n".join(L) + "\n")
-    (d / "summary.json").write_text(json.dumps({"summary": sm, "single_gains": None if result.single_gains is None
-                                                else [float(v) for v in result.single_gains]}, indent=2))
+    write_json({"summary": sm, "single_gains": None if result.single_gains is None
+                else [float(v) for v in result.single_gains]}, d / "summary.json")
     return {"report": str(md), "png": str(png), "evaluation": str(ev)}
