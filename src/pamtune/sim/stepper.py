@@ -152,7 +152,7 @@ def _generate(plant, method: str, switches: Mapping[str, int], replay: bool) -> 
     e("return any_noise", 1)
     e("", 0)
     # ---- advance: m control periods
-    e("def advance(Wall, U, dt, ctrl_every, ist, bufall, cbufall, Rngall, S, ulo, uhi, stop_cross, cap_metric):", 0)
+    e("def advance(Wall, U, dt, ctrl_every, ist, bufall, cbufall, Rngall, S, rec, ulo, uhi, stop_cross, cap_metric):", 0)
     e("nw = Wall.shape[1]", 1)
     e("nbuf = bufall.shape[0]; ncbuf = cbufall.shape[0]", 1)
     e("pos = ist[0]; cpos = ist[1]", 1)
@@ -160,8 +160,17 @@ def _generate(plant, method: str, switches: Mapping[str, int], replay: bool) -> 
     # blocks of WIDTH lanes (a compile-time constant): every lane runs through the same vector code,
     # so a batch equals its lanes run one by one, bit for bit (the harness's blocks, padded)
     e("for s0 in range(0, nw, WIDTH):", 1)
-    e("W = Wall[:, s0:s0 + WIDTH]; buf = bufall[:, s0:s0 + WIDTH]; cbuf = cbufall[:, s0:s0 + WIDTH]", 2)
-    e("Rng = Rngall[s0:s0 + WIDTH]", 2)
+    # a contiguous copy of the block (rows of a wide batch are a page apart: L1 set conflicts)
+    e("W = np.empty((NROWS, WIDTH)); buf = np.empty((nbuf, WIDTH)); cbuf = np.empty((ncbuf, WIDTH))", 2)
+    e("Rng = np.empty(WIDTH, dtype=np.uint64)", 2)
+    e("for i in range(WIDTH):", 2)
+    e("Rng[i] = Rngall[s0 + i]", 3)
+    e("for r in range(NROWS):", 3)
+    e("W[r, i] = Wall[r, s0 + i]", 4)
+    e("for r in range(nbuf):", 3)
+    e("buf[r, i] = bufall[r, s0 + i]", 4)
+    e("for r in range(ncbuf):", 3)
+    e("cbuf[r, i] = cbufall[r, s0 + i]", 4)
     e("pos = ist[0]; cpos = ist[1]", 2)
     e("for k in range(U.shape[0]):", 2)
     # command
@@ -208,35 +217,44 @@ def _generate(plant, method: str, switches: Mapping[str, int], replay: bool) -> 
     e(f"W[{R('s:ymeas')}, i] = yq if quant > 0.0 else y", 4)
     e("pos = old", 3)
     # signals at the end of the period
-    e("for i in range(WIDTH):", 3)
-    e(f"t = W[{rt}, i]", 4)
+    e("if rec:", 3)
+    e("for i in range(WIDTH):", 4)
+    e(f"t = W[{rt}, i]", 5)
     if replay:
-        e(f"rep_v = W[{R('s:u')}, i]", 4)
-    e(f"y0 = W[{R('s:y0')}, i]", 4)
-    e("S[k, s0 + i, 0] = t", 4)
-    e("S[k, s0 + i, 1] = " + g.sp_expr("t", f"W[{Hh['sp']}, i]", f"W[{Hh['tstep']}, i]", "y0"), 4)
-    e(f"S[k, s0 + i, 2] = W[{R('s:ymeas')}, i]", 4)
-    e(f"S[k, s0 + i, 3] = measure({g.bind('measure', env)})", 4)
-    e(f"S[k, s0 + i, 4] = W[{R('s:u')}, i]", 4)
+        e(f"rep_v = W[{R('s:u')}, i]", 5)
+    e(f"y0 = W[{R('s:y0')}, i]", 5)
+    e("S[k, s0 + i, 0] = t", 5)
+    e("S[k, s0 + i, 1] = " + g.sp_expr("t", f"W[{Hh['sp']}, i]", f"W[{Hh['tstep']}, i]", "y0"), 5)
+    e(f"S[k, s0 + i, 2] = W[{R('s:ymeas')}, i]", 5)
+    e(f"S[k, s0 + i, 3] = measure({g.bind('measure', env)})", 5)
+    e(f"S[k, s0 + i, 4] = W[{R('s:u')}, i]", 5)
     col = 5
     for s in p.states:
-        e(f"S[k, s0 + i, {col}] = W[{R('x:' + s)}, i]", 4)
+        e(f"S[k, s0 + i, {col}] = W[{R('x:' + s)}, i]", 5)
         col += 1
     for s in p.memory:
-        e(f"S[k, s0 + i, {col}] = W[{R('m:' + s)}, i]", 4)
+        e(f"S[k, s0 + i, {col}] = W[{R('m:' + s)}, i]", 5)
         col += 1
     for s in p.inputs:
-        e(f"S[k, s0 + i, {col}] = W[{R('i:' + s)}, i]", 4)
+        e(f"S[k, s0 + i, {col}] = W[{R('i:' + s)}, i]", 5)
         col += 1
     if p.outputs:
         outs = [f"_d{j}" for j in range(len(p.states))] + [f"ro_{o}" for o in p.outputs]
-        e(f"{', '.join(outs)}{',' if len(outs) == 1 else ''} = rhs({g.bind('rhs', env)})", 4)
+        e(f"{', '.join(outs)}{',' if len(outs) == 1 else ''} = rhs({g.bind('rhs', env)})", 5)
         for o in p.outputs:
-            e(f"S[k, s0 + i, {col}] = ro_{o}", 4)
+            e(f"S[k, s0 + i, {col}] = ro_{o}", 5)
             col += 1
-    e(f"S[k, s0 + i, {col}] = W[{R('s:iae')}, i]", 4)
-    e(f"S[k, s0 + i, {col + 1}] = W[{R('s:status')}, i]", 4)
-    e(f"S[k, s0 + i, {col + 2}] = W[{R('s:nsw')}, i]", 4)
+    e(f"S[k, s0 + i, {col}] = W[{R('s:iae')}, i]", 5)
+    e(f"S[k, s0 + i, {col + 1}] = W[{R('s:status')}, i]", 5)
+    e(f"S[k, s0 + i, {col + 2}] = W[{R('s:nsw')}, i]", 5)
+    e("for i in range(WIDTH):", 2)
+    e("Rngall[s0 + i] = Rng[i]", 3)
+    e("for r in range(NROWS):", 3)
+    e("Wall[r, s0 + i] = W[r, i]", 4)
+    e("for r in range(nbuf):", 3)
+    e("bufall[r, s0 + i] = buf[r, i]", 4)
+    e("for r in range(ncbuf):", 3)
+    e("cbufall[r, s0 + i] = cbuf[r, i]", 4)
     e("ist[0] = pos; ist[1] = cpos", 1)
     signals = (H.BASE_SIGNALS + list(p.states) + list(p.memory) + list(p.inputs) + list(p.outputs)
                + TAIL_SIGNALS)
@@ -314,7 +332,7 @@ def compile_stepper(plant, *, method: str = "euler", switches: Mapping[str, str]
             buf, cbuf, rng = np.zeros((1, B)), np.zeros((1, B)), np.zeros(B, np.uint64)
             reset(W, np.zeros((B, nc)), np.arange(B, dtype=np.int64), np.zeros(B, np.uint64), rng, buf, cbuf, 1e-4)
             adv(W, np.zeros((1, B)), 1e-4, 1, np.zeros(2, np.int64), buf, cbuf, rng, np.zeros((1, B, ns)),
-                -1.0, 1.0, False, -1)
+                True, -1.0, 1.0, False, -1)
         c = _Compiled(reset, adv, rows, signals, columns, ckey)
         _COMPILED[ckey] = c
         return c
@@ -499,6 +517,19 @@ class Stepper:
             self.P[idx, self._c.columns.index(name)] = v
             self.W[self._c.rows["p:" + name], idx] = v
 
+    def row(self, name: str) -> np.ndarray:
+        """A lane quantity now, without copying the whole signal set: ``"iae"``, ``"t"``,
+        ``"y_measured"``, ``"valve_switches"``, ``"status"``, or a state/memory name (a view of
+        the first :attr:`n` lanes; do not write to it)."""
+        R = self._c.rows
+        key = {"iae": "s:iae", "t": "s:t", "y_measured": "s:ymeas", "valve_switches": "s:nsw", "status": "s:status",
+               "u": "s:u"}.get(name)
+        if key is None:
+            key = next((pre + name for pre in ("x:", "m:", "i:") if pre + name in R), None)
+        if key is None:
+            raise ConfigError("row", name, "iae, t, y_measured, valve_switches, status, u or a state/memory/input name")
+        return self.W[R[key], :self.n]
+
     def field(self, key: str) -> np.ndarray:
         """The current value of per-instance field ``key`` in every lane."""
         from ..plants.protocol import ident
@@ -507,9 +538,10 @@ class Stepper:
         return self.W[self._c.rows["p:" + name], :self.n].copy()
 
     # ---- stepping
-    def advance(self, U: Any) -> np.ndarray:
+    def advance(self, U: Any, record: bool = True) -> np.ndarray | None:
         """Run ``U.shape[0]`` control periods with commands ``U`` (``(m, n)``); returns the signals
-        at the end of every period, ``(m, n, len(signals))``."""
+        at the end of every period, ``(m, n, len(signals))`` (``record=False``: nothing, faster;
+        read :meth:`metrics` or :meth:`row` afterwards)."""
         U = np.ascontiguousarray(np.asarray(U, dtype=float))
         if U.ndim == 1:
             U = U[None]
@@ -517,10 +549,10 @@ class Stepper:
             raise ConfigError("U", f"shape {U.shape}", f"(m, {self.n})")
         Up = np.zeros((U.shape[0], self.nw))
         Up[:, :self.n] = U
-        S = np.empty((U.shape[0], self.nw, len(self.signals)))
+        S = np.empty((U.shape[0] if record else 1, self.nw, len(self.signals)))
         self._c.advance(self.W, Up, self.dt, self.ctrl_every, self.ist, self.buf, self.cbuf, self.rng, S,
-                        self.u_low, self.u_high, False, -1)
-        return S[:, :self.n]
+                        bool(record), self.u_low, self.u_high, False, -1)
+        return S[:, :self.n] if record else None
 
     def step(self, u: Any) -> dict[str, np.ndarray]:
         """One control period with command ``u`` (scalar or ``(n,)``); the signals at its end."""
@@ -530,7 +562,7 @@ class Stepper:
         except ValueError:
             raise ConfigError("u", f"shape {np.shape(u)}", f"a scalar or ({self.n},)") from None
         self._c.advance(self.W, U, self.dt, self.ctrl_every, self.ist, self.buf, self.cbuf, self.rng, self._S1,
-                        self.u_low, self.u_high, False, -1)
+                        True, self.u_low, self.u_high, False, -1)
         return {s: self._S1[0, :self.n, j].copy() for s, j in self._sig.items()}
 
     def observe(self) -> dict[str, np.ndarray]:
