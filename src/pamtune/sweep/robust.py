@@ -54,7 +54,8 @@ def _field(key: str):
     return k, FIELD_BY_KEY[k]
 
 
-def sample_uncertainty(uncertainty: Mapping[str, Any], samples: int, seed: int | None) -> dict[str, np.ndarray]:
+def sample_uncertainty(uncertainty: Mapping[str, Any], samples: int, seed: int | None,
+                       fields: Mapping[str, Any] | None = None) -> dict[str, np.ndarray]:
     """Draw ``samples`` values of each uncertain per-instance field.
 
     Parameters
@@ -66,6 +67,9 @@ def sample_uncertainty(uncertainty: Mapping[str, Any], samples: int, seed: int |
     seed : int, optional
         Seed; each field has its own stream derived from ``(seed, field name)``, so adding a field
         does not change the others' samples.
+    fields : mapping, optional
+        ``"section.name" -> Field`` of the plant (a harness plant's ``field_by_key``); default the
+        Table 1 system's fields.
 
     Returns
     -------
@@ -74,7 +78,12 @@ def sample_uncertainty(uncertainty: Mapping[str, Any], samples: int, seed: int |
     """
     out: dict[str, np.ndarray] = {}
     for key, spec in uncertainty.items():
-        k, f = _field(key)
+        if fields is None:
+            k, f = _field(key)
+        elif key in fields:
+            k, f = key, fields[key]
+        else:
+            raise ConfigError(f"uncertainty.{key}", key, "a per-instance field of the plant: " + ", ".join(fields))
         name = f"uncertainty.{key}"
         stream = np.random.default_rng(np.random.SeedSequence(
             [0 if seed is None else int(seed)] + [ord(c) for c in k]))
