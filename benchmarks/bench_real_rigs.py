@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pamtune.models.regulator import regulator_setpoint
+from pamtune.models.regulator import regulator_setpoint, settling_time_reading
 from pamtune.rigs.fit import fit_rig, validate_rig
 from pamtune.rigs.recording import read_recording
 from pamtune.rigs.rig import load_rig
@@ -92,14 +92,20 @@ def settling(rig) -> dict:
     5.2 V fill step). 0.6 V is at the regulator's dead band (fitted 0.58 V: target 0.01 bar, the
     vent ends at atmosphere); 8.28 V is below saturation (4.6 bar of 5.7).
 
-    Criterion, decided from the data description before computing (this commit's review of the
-    earlier two readings): the standard settling time, the time after the command step from which
-    the 10-sample (100 ms) trailing moving average of the reading stays within 0.005 V of its final
-    value (the moving average needs 10 samples because the band is one step of the reading, across
-    which single samples flicker). The model holds each command 10 s so the final value is the
-    steady state. The earlier two readings (the sample within 0.005 V of its moving average; the
-    moving average moving by <= 0.005 V per sample) are reported as alternatives, not chosen. Each is
-    computed on the smooth model reading and on the reading quantised to 0.0049 V steps.
+    Criterion (re-examined in the session of the second pass, decided from the data description
+    before any model was changed): the band is stated as an *absolute* 0.005 V on the 10-sample
+    moving average of the reading (about one 0.0049 V step of the VP8 reading: the gauge's
+    resolution, 0.1 % of the step); a 2 % / 5 % band (0.10 / 0.26 V) is not what the file says.
+    What it is compared with: the file is an online log -- its row 1 is a raw LabVIEW tick count
+    (1155817387 ms), which only a program that subtracts the time of the last event from the time
+    its detector fired writes, and the steps alternate as soon as one settles -- so the detector
+    could not know the final value. Chosen: the online stationarity reading ``rate`` of
+    :func:`pamtune.models.regulator.settling_time_reading` (the moving average moves by at most
+    0.005 V from one sample to the next, armed once it has moved by more). The offline standard
+    reading (``final``: stays within 0.005 V of the final value; the first pass's choice) and
+    ``deviation`` (a sample within 0.005 V of its moving average) are reported as alternatives.
+    Each is computed on the smooth model reading and on the reading quantised to 0.0049 V steps.
+    The model holds each command 10 s (the final value is the steady state).
     """
     raw = np.genfromtxt(SETTLE, delimiter=",", skip_header=1)[1:]        # row 1 is a timestamp
     fills, vents = raw[raw[:, 0] > 5, 1] / 1e3, raw[raw[:, 0] < 5, 1] / 1e3
@@ -115,28 +121,19 @@ def settling(rig) -> dict:
     smooth = (p / 1e5 + 1.0) / 0.9
     out = {"measured_s": meas, "measured_min_max_sd_n": spread,
            "reading_V": {"at 0.6 V": float(smooth[int(hold / dt) - 1]), "at 8.28 V": float(smooth[int(2 * hold / dt) - 1])}}
-    crits = (("chosen: moving average stays within 0.005 V of its final value", "band"),
-             ("alternative: sample within 0.005 V of its 10-sample moving average", "dev"),
-             ("alternative: moving average moves <= 0.005 V per sample", "slope"))
+    crits = (("chosen: moving average moves <= 0.005 V per sample (online)", "rate"),
+             ("alternative: moving average stays within 0.005 V of its final value (offline)", "final"),
+             ("alternative: sample within 0.005 V of its 10-sample moving average (online)", "deviation"))
     for reading, v in (("smooth", smooth), ("quantised 0.0049 V", np.round(smooth / VP8_LSB_V) * VP8_LSB_V)):
-        ma = np.convolve(v, np.ones(10) / 10, mode="full")[:len(v)]
-        for name, crit in crits:
+        for name, rule in crits:
             res = {}
             for phase, k0 in (("fill", int(hold / dt)), ("vent", int(2 * hold / dt))):
                 k1 = k0 + int(hold / dt)
-                ts = math.nan
-                if crit == "band":
-                    out_of = np.nonzero(np.abs(ma[k0:k1] - ma[k1 - 1]) > 0.005)[0]
-                    ts = (out_of[-1] + 1) * dt if out_of.size else 0.0
-                else:
-                    for k in range(k0 + 10, k1):
-                        ok = abs(v[k] - ma[k]) <= 0.005 if crit == "dev" else abs(ma[k] - ma[k - 1]) <= 0.005
-                        if ok:
-                            ts = (k - k0) * dt
-                            break
+                ts = settling_time_reading(t[k0:k1] - t[k0], v[k0:k1], rule, 10, 0.005)
                 res[phase] = {"predicted_s": ts, "error_pct": _pct(ts, meas[phase])}
             out[f"{name} [{reading}]"] = res
         if reading == "smooth":   # how far the model's reading still is from its final value when the rig had settled
+            ma = np.convolve(v, np.ones(10) / 10, mode="full")[:len(v)]
             out["model reading minus final at the measured settling time [V]"] = {
                 ph: float(ma[k0 + int(round(meas[ph] / dt))] - ma[k0 + int(hold / dt) - 1])
                 for ph, k0 in (("fill", int(hold / dt)), ("vent", int(2 * hold / dt)))}
@@ -155,7 +152,27 @@ def settling_only() -> dict:
     return {"static characteristic (cycle 1)": f.estimates, **settling(f.rig)}
 
 
+EXHAUST = ("valves.exhaust_conductance_ratio", "valves.exhaust_dead_time_s", "valves.exhaust_back_pressure_pa")
+
+
+def _vent_figures(v: dict) -> dict:
+    vp = v["transients"]["vent"]["pressure"]
+    return {"vent_initial_dpdt_pa_per_s": {"predicted": vp["predicted"]["initial_rate_per_s"],
+                                           "measured": vp["measured"]["initial_rate_per_s"],
+                                           "error_pct": _pct(vp["predicted"]["initial_rate_per_s"],
+                                                             vp["measured"]["initial_rate_per_s"])},
+            "vent_10_90_s": {"predicted": vp["predicted"]["rise_10_90_s"], "measured": vp["measured"]["rise_10_90_s"],
+                             "error_pct": _pct(vp["predicted"]["rise_10_90_s"], vp["measured"]["rise_10_90_s"])},
+            "vent_final_pa": {"predicted": vp["predicted"]["final"], "measured": vp["measured"]["final"]}}
+
+
 def rig_b(starts: int) -> dict:
+    """Rig B in two stages, each on the part of the recording that shows it: the fill valve, supply,
+    load and spring on the fill; the exhaust (conductance ratio, dead time, back pressure) on the
+    vent. Reported: the vent *predicted* from the fill alone (the exhaust at the rig file's start
+    values), the vent and the whole trace with the exhaust fitted on the vent, and the exhaust fitted
+    on the vent's first half predicting its second half (the only out-of-sample check of the
+    exhaust's structure in the shared file)."""
     rig = load_rig(RIG_B)
     rec = read_recording(AARL, rig.recording)
     out = {}
@@ -166,36 +183,43 @@ def rig_b(starts: int) -> dict:
                     if k not in ("valves.fill_conductance_m3_per_s_pa", "valves.critical_pressure_ratio")}
     emp.unknowns.update({"valves.fill_max_flow_kg_per_s": (1e-6, 1e-1), "valves.flow_exponent": (0.3, 3.0)})
     variants.append(("empirical law (structure comparison)", emp))
-    cr = rig.with_values({"creep.up_fraction": 0.2, "creep.up_tau_s": 1.0})
-    cr.unknowns = {**rig.unknowns, "creep.up_fraction": (0.0, 0.8), "creep.up_tau_s": (0.05, 5.0)}
-    variants.append(("iso6358 + rising creep fitted (structure comparison)", cr))
+    noback = rig.with_values({"valves.exhaust_back_pressure_pa": 0.0})
+    noback.unknowns = {k: b for k, b in rig.unknowns.items() if k != "valves.exhaust_back_pressure_pa"}
+    variants.append(("iso6358, exhaust to the atmosphere (no back pressure)", noback))
+    vent = rec.select("phase:vent")
+    iv = np.nonzero(vent)[0]
+    half = iv[0] + len(iv) // 2
     for label, r in variants:
         t0 = time.perf_counter()
+        ex = [k for k in EXHAUST if k in r.unknowns]
+        # all the rig's unknowns on the fill: the exhaust has no effect there, keeps its neutral start
+        # values and an infinite standard error, so that the vent predicted from the fill says so
         f = fit_rig(r, rec, part="phase:fill", n_starts=starts)
-        v = validate_rig(f.rig, rec, part="phase:vent")
-        va = validate_rig(f.rig, rec, part="all", reestimate=False)
-        vp = v["transients"]["vent"]["pressure"]
-        res = {"fit_s": time.perf_counter() - t0, "estimates": f.estimates, "stderr": f.stderr, "verdicts": f.verdicts,
+        v0 = validate_rig(f.rig, rec, part="phase:vent")
+        fv = fit_rig(f.rig, rec, part="phase:vent", names=ex, n_starts=starts)
+        v = validate_rig(fv.rig, rec, part="phase:vent", reestimate=False)
+        va = validate_rig(fv.rig, rec, part="all", reestimate=False)
+        fh = fit_rig(f.rig, rec, part=f"rows:{iv[0]}:{half}", names=ex, n_starts=starts)
+        vh = validate_rig(fh.rig, rec, part=f"rows:{half}:{iv[-1] + 1}", reestimate=False)
+        res = {"fit_s": time.perf_counter() - t0, "estimates": {**f.estimates, **fv.estimates},
+               "stderr": {**f.stderr, **fv.stderr}, "verdicts": {**f.verdicts, **fv.verdicts},
                "fill_nrmse": {k: x["nrmse"] for k, x in f.signals.items()},
+               "vent predicted from the fill": {"nrmse": {k: x["nrmse"] for k, x in v0["signals"].items()},
+                                                **_vent_figures(v0),
+                                                "prediction_std_rms": {k: x["prediction_std_rms"]
+                                                                       for k, x in v0["signals"].items()},
+                                                "not_known_from_fit": v0["not_known_from_fit"]},
                "vent_nrmse": {k: x["nrmse"] for k, x in v["signals"].items()},
-               "whole_trace_nrmse (fill was fitted)": {k: x["nrmse"] for k, x in va["signals"].items()},
-               "vent_initial_dpdt_pa_per_s": {"predicted": vp["predicted"]["initial_rate_per_s"],
-                                              "measured": vp["measured"]["initial_rate_per_s"],
-                                              "error_pct": _pct(vp["predicted"]["initial_rate_per_s"],
-                                                                vp["measured"]["initial_rate_per_s"])},
-               "vent_10_90_s": {"predicted": vp["predicted"]["rise_10_90_s"], "measured": vp["measured"]["rise_10_90_s"],
-                                "error_pct": _pct(vp["predicted"]["rise_10_90_s"], vp["measured"]["rise_10_90_s"])},
-               "vent_final_pa": {"predicted": vp["predicted"]["final"], "measured": vp["measured"]["final"]},
-               "reestimated_on_vent": v["reestimated"],
-               "vent_prediction_std_rms": {k: x["prediction_std_rms"] for k, x in v["signals"].items()},
-               "vent_not_known_from_fit": v["not_known_from_fit"]}
+               **_vent_figures(v),
+               "whole_trace_nrmse": {k: x["nrmse"] for k, x in va["signals"].items()},
+               "exhaust from the vent's first half": {"estimates": fh.estimates,
+                                                      "second_half_nrmse": {k: x["nrmse"] for k, x in vh["signals"].items()}},
+               "reestimated_on_vent": v0["reestimated"]}
         out[label] = res
-    # what the fill cannot know: free the exhaust ratio on the fill
+    # what the fill cannot know: the exhaust freed on the fill
     fr = rig.with_values(out["iso6358 (the rig file)"]["estimates"])
-    fr.unknowns = {**rig.unknowns, "valves.exhaust_conductance_ratio": (0.05, 20.0)}
-    f = fit_rig(fr, rec, part="phase:fill", names=["valves.exhaust_conductance_ratio", "valves.supply_pressure_pa"], n_starts=1)
-    out["exhaust from the fill"] = {"verdict": f.verdicts["valves.exhaust_conductance_ratio"],
-                                    "stderr": f.stderr["valves.exhaust_conductance_ratio"]}
+    f = fit_rig(fr, rec, part="phase:fill", names=list(EXHAUST) + ["valves.supply_pressure_pa"], n_starts=1)
+    out["exhaust from the fill"] = {k: {"verdict": f.verdicts[k], "stderr": f.stderr[k]} for k in EXHAUST}
     return out
 
 
@@ -282,25 +306,34 @@ def _report(res: dict) -> None:
         print(f"- {k} = {v:.5g} +/- {a['hysteresis']['stderr'][k]:.2g}: {a['hysteresis']['verdicts'][k]}")
     _report_settling(a["regulator_settling"])
     b = res["rig B"]
-    print("\n## Rig B: AARL PWM valves, fit fill, validate vent\n")
-    print("| valve law | fill p nrmse | fill s nrmse | vent p nrmse | vent s nrmse | vent dp/dt pred/meas [bar/s] | vent 10-90 % pred/meas [s] |")
+    print("\n## Rig B: AARL PWM valves, fill valve fitted on the fill, exhaust on the vent\n")
+    print("| valve model | fill p / s nrmse | vent p / s nrmse | vent dp/dt pred/meas [bar/s] | vent 10-90 % pred/meas [s] "
+          "| whole trace p / s nrmse | vent 2nd half p / s (exhaust from 1st half) |")
     print("|---|---|---|---|---|---|---|")
-    for label in [k for k in b if "(" in k and k != "exhaust from the fill"]:
+    for label in [k for k in b if isinstance(b[k], dict) and "fill_nrmse" in b[k]]:
         r = b[label]
-        d, q = r["vent_initial_dpdt_pa_per_s"], r["vent_10_90_s"]
-        print(f"| {label} | {100 * r['fill_nrmse']['pressure']:.1f} % | {100 * r['fill_nrmse']['position']:.1f} % | "
-              f"{100 * r['vent_nrmse']['pressure']:.1f} % | {100 * r['vent_nrmse']['position']:.1f} % | "
-              f"{d['predicted'] / 1e5:.2f} / {d['measured'] / 1e5:.2f} ({d['error_pct']:+.0f} %) | "
-              f"{q['predicted']:.3f} / {q['measured']:.3f} ({q['error_pct']:+.0f} %) |")
+        for tag, x in (("vent predicted from the fill", r["vent predicted from the fill"]), ("exhaust fitted on the vent", r)):
+            d, q = x["vent_initial_dpdt_pa_per_s"], x["vent_10_90_s"]
+            vn = x["nrmse"] if "nrmse" in x else x["vent_nrmse"]
+            whole = (f"{100 * r['whole_trace_nrmse']['pressure']:.1f} / {100 * r['whole_trace_nrmse']['position']:.1f} %"
+                     if tag.startswith("exhaust") else "")
+            sh = r["exhaust from the vent's first half"]["second_half_nrmse"]
+            half = f"{100 * sh['pressure']:.1f} / {100 * sh['position']:.1f} %" if tag.startswith("exhaust") else ""
+            print(f"| {label}, {tag} | {100 * r['fill_nrmse']['pressure']:.1f} / {100 * r['fill_nrmse']['position']:.1f} % | "
+                  f"{100 * vn['pressure']:.1f} / {100 * vn['position']:.1f} % | "
+                  f"{d['predicted'] / 1e5:.2f} / {d['measured'] / 1e5:.2f} ({d['error_pct']:+.0f} %) | "
+                  f"{q['predicted']:.3f} / {q['measured']:.3f} ({q['error_pct']:+.0f} %) | {whole} | {half} |")
     r = b["iso6358 (the rig file)"]
-    print("\nestimates (fill, iso6358):")
+    print("\nestimates (fill valve on the fill, exhaust on the vent; iso6358 with back pressure):")
     for k, v in r["estimates"].items():
         print(f"- {k} = {v:.5g} +/- {r['stderr'][k]:.2g}: {r['verdicts'][k]}")
-    print(f"\nexhaust conductance ratio freed on the fill: {b['exhaust from the fill']['verdict']} "
-          f"(stderr {b['exhaust from the fill']['stderr']:.3g})")
-    print(f"vent prediction, the fit's own uncertainty (rms of 1 sigma): "
-          f"{json.dumps({k: round(x, 6) for k, x in r['vent_prediction_std_rms'].items()})}")
-    for k, x in r["vent_not_known_from_fit"].items():
+    print(f"\nexhaust from the vent's first half: {json.dumps(r['exhaust from the vent' + chr(39) + 's first half']['estimates'])}")
+    for k, x in b["exhaust from the fill"].items():
+        print(f"exhaust freed on the fill: {k}: {x['verdict']} (stderr {x['stderr']:.3g})")
+    p = r["vent predicted from the fill"]
+    print(f"vent predicted from the fill, the fit's own uncertainty (rms of 1 sigma): "
+          f"{json.dumps({k: round(x, 6) for k, x in p['prediction_std_rms'].items()})}")
+    for k, x in p["not_known_from_fit"].items():
         print(f"vent prediction if {k} (not known from the fill, kept {x['value']:g}) is off by {x['off_by']}: "
               f"rms change {json.dumps({s: round(y, 6) for s, y in x['rms_change_if_off'].items()})}")
     print("\n## Synthetic structural check\n")

@@ -97,6 +97,49 @@ def regulator_step_response(t, theta, tau_f, tau_s, w):
     return np.where(t >= theta, y, 0.0)
 
 
+SETTLING_RULES = ("rate", "final", "deviation")
+
+
+def settling_time_reading(t, y, rule="rate", window=10, band=0.005):
+    """Settling time [s] of a sampled reading ``y`` after a step at ``t[0]``, as a settle detector
+    with a ``window``-sample trailing moving average ``ma`` and a tolerance ``band`` (units of ``y``)
+    reads it. ``nan`` if the rule never holds.
+
+    ``rule``:
+
+    ``"rate"`` (online: what a detector that cannot know the final value can test)
+        the first sample at which ``|ma[k] - ma[k-1]| <= band``, once the detector is armed: armed
+        at the first sample where the moving average has moved by more than ``band`` in one sample
+        (so that a dead time before the response does not count as settled);
+    ``"final"`` (offline, the textbook settling time)
+        the time after which ``|ma - ma[-1]| <= band`` for good (``ma[-1]``: the last sample's
+        moving average, the final value of a long enough record);
+    ``"deviation"`` (online)
+        the first sample, after ``window`` samples, at which ``|y[k] - ma[k]| <= band``.
+
+    The moving average over the first ``window - 1`` samples averages the samples there are.
+    """
+    t = np.asarray(t, float)
+    y = np.asarray(y, float)
+    if rule not in SETTLING_RULES:
+        raise ValueError(f"rule {rule!r}: one of {', '.join(SETTLING_RULES)}")
+    c = np.cumsum(np.concatenate([[0.0], y]))
+    k = np.arange(1, len(y) + 1)
+    lo = np.maximum(k - int(window), 0)
+    ma = (c[k] - c[lo]) / (k - lo)
+    if rule == "final":
+        return settling_time(t, ma, ma[-1], band)
+    if rule == "deviation":
+        ok = np.nonzero(np.abs(y - ma)[window:] <= band)[0]
+        return float(t[window + ok[0]]) if ok.size else math.nan
+    d = np.abs(np.diff(ma))
+    armed = np.nonzero(d > band)[0]
+    if not armed.size:
+        return math.nan
+    ok = np.nonzero(d[armed[0]:] <= band)[0]
+    return float(t[armed[0] + ok[0] + 1]) if ok.size else math.nan
+
+
 def settling_time(t, y, final, band):
     """First time after which ``|y - final| <= band`` for good [s] (``nan`` if never)."""
     t = np.asarray(t, float)

@@ -263,7 +263,8 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
                    seeds: np.ndarray | None = None, stop_on_cross: bool = False, cap: float | np.ndarray | None = None,
                    initial_y: Any = None, duration_s: float | None = None, dt_s: float | None = None,
                    method: str | None = None, n: int | None = None, inputs: Mapping[str, Any] | None = None,
-                   width: int | None = None, scenario: Any = None, law: str | None = None, policy: Any = None,
+                   width: int | None = None, scenario: Any = None,
+                   backend: str | None = None, law: str | None = None, policy: Any = None,
                    policy_weights: Any = None, policy_index: Any = None, count_switches: bool = False,
                    **per_instance: Any) -> PlantBatchResult:
     """Simulate many closed-loop instances of any plant on the compiled harness.
@@ -282,6 +283,9 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
         Set-point profile, initial state, duration and replayed input (default: the set's step;
         ``None`` and a plain step run the same compiled code). Its set-point, step time and initial
         fields override the set's; explicit keywords (``duration_s``, per-instance inputs) win.
+    backend : {"harness", "cuda"}, optional
+        ``"cuda"`` runs the same generated harness on an NVIDIA GPU, one thread per instance
+        (:mod:`pamtune.sim.gpu`); default ``$PAMTUNE_BACKEND`` when it is ``cuda``, else the CPU harness.
     law : {"pid", "mlp"}, optional
         The controller law (default ``"mlp"`` when ``policy`` is given, else ``"pid"``).
     policy : pamtune.control.policy.Policy or MLPSpec, optional
@@ -301,6 +305,7 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
     """
     from .. import objectives as _obj
     from ..sim import _instance_seeds
+    from ..sim import gpu as _gpu
     from ..sim import harness as H
 
     from ..sim.scenario import as_scenario
@@ -342,7 +347,8 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
         pol_extra = (np.ascontiguousarray(Wpol.reshape(-1)), spec.scales())
     elif law != "pid":
         raise ConfigError("controller.law", law, "'pid' or 'mlp'")
-    c = H.compile_plant(pl, method=meth, switches=sw, anti_windup=p["controller.anti_windup"] == "clamp",
+    S = _gpu if _gpu.wants_cuda(backend) else H   # the GPU kernel or the CPU harness
+    c = S.compile_plant(pl, method=meth, switches=sw, anti_windup=p["controller.anti_windup"] == "clamp",
                         d_on_meas=p["controller.derivative"] == "measurement",
                         correction={"none": 0, "exp": 1}[p["controller.correction"]], width=width,
                         scenario=None if scn is None or scn.is_plain_step else scn.kind,
@@ -362,7 +368,7 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
     n_rec = int(opts0[H.OPT_NAMES.index("n_rec")])
     rec = np.empty((nb, max(n_rec, 1), len(c.signals)))
     extra = (() if scn is None or scn.is_plain_step else scn.arrays()) + pol_extra
-    H.run_compiled(c, P, opts0, dt, seeds, out, rec, threads=threads, extra=extra)
+    S.run_compiled(c, P, opts0, dt, seeds, out, rec, threads=threads, extra=extra)
     sp = np.array(vals[ident("scenario.setpoint")], dtype=float)
     res = PlantBatchResult(p, all_inputs, out, float(opts0[0] * dt), sp, rec if rec_every > 0 else None,
                            signal_names=list(c.signals), plant=pl)

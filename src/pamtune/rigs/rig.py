@@ -82,6 +82,11 @@ DEFAULTS: dict[str, tuple[float, str, str]] = {
     "valves.fill_max_flow_kg_per_s": (1e-3, "kg/s", "flow scale m_max of the empirical law (eq. 6.6, pamtune's reading)"),
     "valves.flow_exponent": (1.0, "-", "exponent s + f of the empirical law"),
     "valves.dead_time_s": (0.0, "s", "delay from a PWM value in the file to the valve's flow"),
+    "valves.exhaust_dead_time_s": (math.nan, "s", "delay of the exhaust valve (unset: valves.dead_time_s)"),
+    "valves.exhaust_critical_pressure_ratio": (math.nan, "-", "ISO 6358 b of the exhaust valve (unset: "
+                                               "valves.critical_pressure_ratio)"),
+    "valves.exhaust_back_pressure_pa": (0.0, "Pa", "gauge pressure the exhaust flows against (a silencer, check "
+                                        "valve or a pilot valve's minimum differential); no reverse flow"),
     "gas.temperature_k": (293.15, "K", "gas temperature (isothermal)"),
     "gas.atmosphere_pa": (101325.0, "Pa", "atmospheric pressure"),
     "sim.step_s": (5e-4, "s", "integration step of valve-driven replays"),

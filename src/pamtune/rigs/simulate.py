@@ -11,7 +11,9 @@ Three drives (``[plant] drive``):
     which separates the regulator's errors from the muscle's);
 ``valves``
     PWM duties of a fill and an exhaust valve drive the chamber: ISO 6358 flows
-    (:func:`pamtune.models.valves.iso6358_flow`) from the supply and to the atmosphere, the ideal
+    (:func:`pamtune.models.valves.iso6358_flow`) from the supply and to the atmosphere (plus an
+    optional exhaust back pressure, never flowing back; the exhaust may have its own dead time and
+    critical pressure ratio), the ideal
     gas (:func:`pamtune.models.gas.pressure`) in the muscle's volume
     (:func:`pamtune.models.geometry.volume`) plus a dead volume. The PWM is averaged (duty times the
     open valve's flow; the PWM frequency is not needed, and is often not known).
@@ -219,7 +221,8 @@ def _wsum(w, y):  # pragma: no cover - numba
 
 @njit(cache=True)
 def _valve_loop(vf, ve, dt, m0, y0, radii, weights, p_grid, l_grid, L, n, vdead, ps_abs, p_atm,
-                c_fill, c_exh, b, T_gas, law, m_fill, m_exh, expo, dp_ref, a_up, t_up, a_dn, t_dn):  # pragma: no cover
+                c_fill, c_exh, b, b_exh, p_exh_down, T_gas, law, m_fill, m_exh, expo, dp_ref, a_up, t_up, a_dn,
+                t_dn):  # pragma: no cover
     steps = len(vf)
     p_out = np.empty(steps)
     l_out = np.empty(steps)
@@ -236,11 +239,17 @@ def _valve_loop(vf, ve, dt, m0, y0, radii, weights, p_grid, l_grid, L, n, vdead,
         c, s_c = creep_step(c, -l_eq, dt, a_up, t_up, a_dn, t_dn)
         l = -s_c                # the crept length sets the volume
         mdot = (vf[j] * flow(law, ps_abs, p_abs, c_fill, b, T_gas, m_fill, expo, 0.0, dp_ref)
-                - ve[j] * flow(law, p_abs, p_atm, c_exh, b, T_gas, m_exh, expo, 0.0, dp_ref))
+                - ve[j] * max(flow(law, p_abs, p_exh_down, c_exh, b_exh, T_gas, m_exh, expo, 0.0, dp_ref), 0.0))
         m = max(m + mdot * dt, 1e-12)
         p_out[j] = pg
         l_out[j] = l
     return p_out, l_out
+
+
+def _or_default(rig: Rig, key: str, default: float) -> float:
+    """``rig.get(key)``, or ``default`` where the rig leaves it unset (nan)."""
+    v = rig.get(key)
+    return default if math.isnan(v) else v
 
 
 def replay(rig: Rig, rec: Recording, mask: np.ndarray | None = None) -> Replay:
@@ -274,9 +283,10 @@ def replay(rig: Rig, rec: Recording, mask: np.ndarray | None = None) -> Replay:
             dt = rig.get("sim.step_s")
             tau = np.arange(t[0], t[-1] + dt * 0.5, dt)
             d = rig.get("valves.dead_time_s")
+            d_exh = _or_default(rig, "valves.exhaust_dead_time_s", d)
             # before the first row the valves were as in the row before it (closed at the start)
             vf = _input_mean(t, sig["valve_fill"][a:b], tau - d, dt, sig["valve_fill"][a - 1] if a > 0 else 0.0)
-            ve = _input_mean(t, sig["valve_exhaust"][a:b], tau - d, dt, sig["valve_exhaust"][a - 1] if a > 0 else 0.0)
+            ve = _input_mean(t, sig["valve_exhaust"][a:b], tau - d_exh, dt, sig["valve_exhaust"][a - 1] if a > 0 else 0.0)
             p0 = float(pm[a]) if pm is not None else 0.0
             y0 = _pi_state(pm[hist:a] if pm is not None else np.zeros(0), p0, radii)
             l_start = float(np.interp(np.dot(weights, y0), p_grid, l_grid))
@@ -288,7 +298,10 @@ def replay(rig: Rig, rec: Recording, mask: np.ndarray | None = None) -> Replay:
                                        weights.astype(float), p_grid, l_grid, L, nt, rig.get("muscle.dead_volume_m3"),
                                        rig.get("valves.supply_pressure_pa") + p_atm, p_atm, c_fill,
                                        c_fill * rig.get("valves.exhaust_conductance_ratio"),
-                                       rig.get("valves.critical_pressure_ratio"), T_gas, LAWS[rig.valve_law],
+                                       rig.get("valves.critical_pressure_ratio"),
+                                       _or_default(rig, "valves.exhaust_critical_pressure_ratio",
+                                                   rig.get("valves.critical_pressure_ratio")),
+                                       p_atm + rig.get("valves.exhaust_back_pressure_pa"), T_gas, LAWS[rig.valve_law],
                                        rig.get("valves.fill_max_flow_kg_per_s"),
                                        rig.get("valves.fill_max_flow_kg_per_s") * rig.get("valves.exhaust_conductance_ratio"),
                                        rig.get("valves.flow_exponent"), rig.get("valves.supply_pressure_pa"),

@@ -340,6 +340,15 @@ def _map_valves(r: Rig, base: str) -> PlantMapping:
     if r.get("valves.dead_time_s") > 1e-3:
         not_rep.append(f"valve dead time {r.get('valves.dead_time_s'):.3g} s: pam-valves has a first-order valve lag "
                        f"(the set's {float(bset['valve.switching_time_s']):g} s) and no dead time")
+    d_exh = r.get("valves.exhaust_dead_time_s")
+    if not math.isnan(d_exh) and d_exh > 1e-3:
+        not_rep.append(f"exhaust dead time {d_exh:.3g} s: pam-valves has one valve lag and no dead time")
+    b_exh = r.get("valves.exhaust_critical_pressure_ratio")
+    if not math.isnan(b_exh) and b_exh != r.get("valves.critical_pressure_ratio"):
+        not_rep.append(f"exhaust critical pressure ratio {b_exh:.3g}: pam-valves has one b for both valves (the fill's)")
+    if r.get("valves.exhaust_back_pressure_pa") != 0.0:
+        not_rep.append(f"exhaust back pressure {r.get('valves.exhaust_back_pressure_pa'):.4g} Pa: pam-valves vents to "
+                       "the atmosphere")
     if r.get("muscle.dead_volume_m3") != 0.0:
         not_rep.append(f"dead volume {r.get('muscle.dead_volume_m3'):.3g} m^3: pam-valves' chamber is the muscle only")
     if r.hysteresis != "none" and r.get("hysteresis.radius_pa") > 0.0:

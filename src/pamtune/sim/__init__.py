@@ -211,7 +211,7 @@ def simulate_batch(params: ParameterSet | str | Mapping[str, Any] = "thesis-tabl
     record : bool or int
         Keep trajectories: True records every 10 steps (1 ms at dt = 1e-4), an int sets the
         decimation.
-    backend : {"harness", "numba", "reference"}, optional
+    backend : {"harness", "numba", "reference", "cuda"}, optional
         Default ``$PAMTUNE_BACKEND`` or ``"harness"`` (see :mod:`pamtune.sim.backends`).
     threads : int, optional
         Threads for the numba backend (default all cores).
@@ -253,13 +253,14 @@ def simulate_batch(params: ParameterSet | str | Mapping[str, Any] = "thesis-tabl
         if not scn.is_plain_step:
             from .. import plants as _plants
 
-            if backend not in (None, "harness"):
-                raise ConfigError("backend", backend, "the harness for a non-step scenario")
+            if backend not in (None, "harness", "cuda"):
+                raise ConfigError("backend", backend, "the harness (or cuda) for a non-step scenario")
             plain_map = isinstance(params, Mapping) and not hasattr(params, "plant") and not isinstance(params, ParameterSet)
             return _plants.simulate_batch(as_params(params) if plain_map else params, objective=objective, record=record,
                                           threads=threads, seed=seed, seeds=seeds, stop_on_cross=stop_on_cross,
                                           cap=cap, initial_y=initial_y, duration_s=duration_s, dt_s=dt_s,
-                                          method=method, n=n, inputs=inputs, scenario=scn, **per_instance)
+                                          method=method, n=n, inputs=inputs, scenario=scn, backend=backend,
+                                          **per_instance)
         inputs = {**scn.overrides(), **dict(inputs or {})}
         duration_s = scn.duration_s if duration_s is None else duration_s
         initial_y = scn.initial_y if initial_y is None else initial_y

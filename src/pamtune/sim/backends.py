@@ -13,8 +13,10 @@
     (:mod:`pamtune.sim.harness`, docs/plants.md): the default (``PAMTUNE_BACKEND`` overrides it),
     equal to ``reference`` to 1e-9 on every switch (tested), 1.7x the ``numba`` kernel per core on AVX2.
 
-A GPU backend would compile the lane functions with ``numba.cuda.jit`` (one thread per lane);
-nothing in the physics needs to change.
+``cuda``
+    The harness's generated code as a ``numba.cuda`` kernel, one GPU thread per instance
+    (:mod:`pamtune.sim.gpu`): the same plant functions, PID, sensor and metrics; needs an NVIDIA
+    GPU and ``pamtune[gpu]`` (or numba's CUDA simulator, for tests).
 """
 from __future__ import annotations
 
@@ -219,7 +221,14 @@ def run_harness(P, opts, dt, seeds, out, rec, threads: int | None = None) -> Non
     run(P, opts, dt, seeds, out, rec, threads=threads)
 
 
-BACKENDS: dict[str, Callable] = {"numba": run_numba, "reference": run_reference, "harness": run_harness}
+def run_cuda(P, opts, dt, seeds, out, rec, threads: int | None = None) -> None:
+    """The harness on an NVIDIA GPU, one thread per instance (:mod:`pamtune.sim.gpu`)."""
+    from .harness_backend import run_harness as run
+    run(P, opts, dt, seeds, out, rec, threads=threads, gpu=True)
+
+
+BACKENDS: dict[str, Callable] = {"numba": run_numba, "reference": run_reference, "harness": run_harness,
+                                 "cuda": run_cuda}
 
 
 def get_backend(name: str) -> Callable:

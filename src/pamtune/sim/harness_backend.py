@@ -20,10 +20,12 @@ _REC_MAP = {"t": ("t", False), "setpoint": ("setpoint", False), "y_measured": ("
             "tension_n": ("tension_n", False)}
 
 
-def run_harness(P, opts, dt, seeds, out, rec, threads: int | None = None) -> None:
-    """Run a classic packed batch on the harness (see the module docstring)."""
+def run_harness(P, opts, dt, seeds, out, rec, threads: int | None = None, gpu: bool = False) -> None:
+    """Run a classic packed batch on the harness (see the module docstring); ``gpu``: on an NVIDIA
+    GPU, one thread per instance (:mod:`pamtune.sim.gpu`, ``backend="cuda"``)."""
     from ..models.valves import LAWS
     from ..plants import valves
+    from . import gpu as G
 
     n = P.shape[0]
     if n == 0:
@@ -33,7 +35,8 @@ def run_harness(P, opts, dt, seeds, out, rec, threads: int | None = None) -> Non
     if on0.size != 1:
         raise ValueError("the harness backend needs one pwm.start_phase per batch")
     law = {v: k for k, v in LAWS.items()}[int(opts[K.OPT_LAW])]
-    c = H.compile_plant(valves.PLANT, method="rk4" if int(opts[K.OPT_METHOD]) == K.METHOD_RK4 else "euler",
+    S = G if gpu else H
+    c = S.compile_plant(valves.PLANT, method="rk4" if int(opts[K.OPT_METHOD]) == K.METHOD_RK4 else "euler",
                         switches={"valve.law": law, "pwm.start_phase": "on" if on0[0] == 1.0 else "off"},
                         anti_windup=bool(opts[K.OPT_AW]), d_on_meas=bool(opts[K.OPT_DMEAS]),
                         correction=int(opts[K.OPT_CORR]))
@@ -44,7 +47,7 @@ def run_harness(P, opts, dt, seeds, out, rec, threads: int | None = None) -> Non
     hopts = np.array([opts[K.OPT_N_STEPS], opts[K.OPT_CTRL_EVERY], opts[K.OPT_DELAY] + 1, opts[K.OPT_REC_EVERY],
                       n_rec, opts[K.OPT_STOP_CROSS], opts[K.OPT_CAP_METRIC], 1], dtype=np.int64)
     hrec = np.empty((n, max(n_rec, 1), len(c.signals)))
-    H.run_compiled(c, Pm, hopts, float(dt), seeds, out, hrec, threads=threads)
+    S.run_compiled(c, Pm, hopts, float(dt), seeds, out, hrec, threads=threads)
     if n_rec > 0:
         scale = P[:, K.I_SCALE][:, None]
         for j, name in enumerate(K.REC_SIGNALS):
