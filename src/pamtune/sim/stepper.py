@@ -271,6 +271,7 @@ class _Compiled:
     signals: list[str]
     columns: list[str]
     key: tuple
+    switches: tuple = ()
 
 
 def compile_stepper(plant, *, method: str = "euler", switches: Mapping[str, str] | None = None,
@@ -333,7 +334,7 @@ def compile_stepper(plant, *, method: str = "euler", switches: Mapping[str, str]
             reset(W, np.zeros((B, nc)), np.arange(B, dtype=np.int64), np.zeros(B, np.uint64), rng, buf, cbuf, 1e-4)
             adv(W, np.zeros((1, B)), 1e-4, 1, np.zeros(2, np.int64), buf, cbuf, rng, np.zeros((1, B, ns)),
                 True, -1.0, 1.0, False, -1)
-        c = _Compiled(reset, adv, rows, signals, columns, ckey)
+        c = _Compiled(reset, adv, rows, signals, columns, ckey, tuple(sorted(chosen.items())))
         _COMPILED[ckey] = c
         return c
 
@@ -500,22 +501,32 @@ class Stepper:
         idx = self._lanes(lanes)
         v = np.broadcast_to(np.asarray(values, dtype=float), idx.shape)
         name = ident(k)
-        if reset:   # repack these lanes from their own field values (derive/pack, dead times)
-            self._inputs[k] = np.array(np.broadcast_to(self._inputs.get(k, self.params[k]), (self.n,)), dtype=float)
-            self._inputs[k][idx] = v
-            if len(idx):
-                sub = {kk: a[idx] for kk, a in self._inputs.items()}
-                P, _, maxd = self._pack(sub, len(idx))
-                if maxd + 1 > self.cbuf.shape[0]:
-                    raise ConfigError(key, "a longer command dead time", "dead times within the stepper's "
-                                      f"command buffer ({self.cbuf.shape[0] - 1} periods): build a new Stepper")
-                self.P[idx] = P
-            self.reset(lanes=idx)
+        if reset:
+            self.set_fields({k: v}, idx)
         else:
             if name not in self._c.columns:
                 raise ConfigError(key, "(no reset)", "a field the harness reads directly, or reset=True")
             self.P[idx, self._c.columns.index(name)] = v
             self.W[self._c.rows["p:" + name], idx] = v
+
+    def set_fields(self, values: Mapping[str, Any], lanes: Any = None) -> None:
+        """Set several per-instance fields of ``lanes`` at once (``{"load.mass_kg": [..], ...}``,
+        one value or one per lane), repack the lanes from their own field values (the plant's
+        ``derive``/``pack``, dead times) and restart them from their new initial state."""
+        idx = self._lanes(lanes)
+        for key, val in values.items():
+            k = self.plant.resolve(key)
+            v = np.broadcast_to(np.asarray(val, dtype=float), idx.shape)
+            self._inputs[k] = np.array(np.broadcast_to(self._inputs.get(k, self.params[k]), (self.n,)), dtype=float)
+            self._inputs[k][idx] = v
+        if len(idx):
+            sub = {kk: a[idx] for kk, a in self._inputs.items()}
+            P, _, maxd = self._pack(sub, len(idx))
+            if maxd + 1 > self.cbuf.shape[0]:
+                raise ConfigError("command dead time", f"{maxd} periods", "dead times within the stepper's command "
+                                  f"buffer ({self.cbuf.shape[0] - 1} periods): build a new Stepper")
+            self.P[idx] = P
+        self.reset(lanes=idx)
 
     def row(self, name: str) -> np.ndarray:
         """A lane quantity now, without copying the whole signal set: ``"iae"``, ``"t"``,
@@ -565,18 +576,20 @@ class Stepper:
                         True, self.u_low, self.u_high, False, -1)
         return {s: self._S1[0, :self.n, j].copy() for s, j in self._sig.items()}
 
-    def observe(self) -> dict[str, np.ndarray]:
-        """The signals now, without advancing (``u`` is the last command, 0 after a reset)."""
-        R = self._c.rows
-        W = self.W[:, :self.n]
+    def observe(self, lanes: Any = None) -> dict[str, np.ndarray]:
+        """The signals of ``lanes`` (default all) now, without advancing: ``u`` is the last command
+        (0 after a reset), the plant's outputs are ``rhs``'s at the current state with the last
+        step's actuation inputs (zero after a reset), computed from Python."""
         from ..plants.protocol import HARNESS_LANE, ident
 
+        idx = self._lanes(lanes)
+        R = self._c.rows
+        W = self.W[:, idx]
         sp_f = W[R["p:" + ident(HARNESS_LANE["sp"])]]
         tst = W[R["p:" + ident(HARNESS_LANE["tstep"])]]
         t = W[R["s:t"]]
         out = {"t": t.copy(), "setpoint": np.where(t >= tst, sp_f, W[R["s:y0"]]), "y_measured": W[R["s:ymeas"]].copy()}
-        y = self._measure_now()
-        out["y"] = y
+        out["y"] = self._py_call("measure", idx)[:, 0]
         out["u"] = W[R["s:u"]].copy()
         for s in self.plant.states:
             out[s] = W[R["x:" + s]].copy()
@@ -584,31 +597,42 @@ class Stepper:
             out[s] = W[R["m:" + s]].copy()
         for s in self.plant.inputs:
             out[s] = W[R["i:" + s]].copy()
-        for o in self.plant.outputs:
-            out[o] = np.full(self.n, np.nan)   # outputs need a step's inputs: NaN before the first
+        if self.plant.outputs:
+            res = self._py_call("rhs", idx)
+            for j, o in enumerate(self.plant.outputs):
+                out[o] = res[:, len(self.plant.states) + j]
         out["iae"] = W[R["s:iae"]].copy()
         out["status"] = W[R["s:status"]].copy()
         out["valve_switches"] = W[R["s:nsw"]].copy()
         return out
 
-    def _measure_now(self) -> np.ndarray:
-        """The true output of every lane now (the plant's ``measure`` via a zero-noise copy of the
-        last sensor value is not available, so the plant function is called from Python)."""
-        from ..plants.protocol import ident
-
-        fn = getattr(self.plant.measure, "py_func", self.plant.measure)
+    def _py_call(self, fn_name: str, idx: np.ndarray) -> np.ndarray:
+        """Plant function ``fn_name`` (Python) on lanes ``idx`` with its arguments bound by name
+        from the lanes' rows, as the generated code binds them; ``(len(idx), n_results)``."""
+        fn = getattr(self.plant, fn_name)
+        fn = getattr(fn, "py_func", fn)
         R = self._c.rows
-        names = self.plant.function_args()["measure"]
+        sw = dict(self._c.switches)
         cols = []
-        for a in names:
-            for pre in ("x:", "m:", "i:", "p:"):
-                if pre + a in R:
-                    cols.append(self.W[R[pre + a], :self.n])
-                    break
+        for a in self.plant.function_args()[fn_name]:
+            if a in sw:
+                cols.append(np.full(idx.size, sw[a]))
+                continue
+            key = {"u": "s:u", "replay": "s:u", "t": "s:t"}.get(a)
+            if key is None and a.startswith("u_delayed_"):
+                key = "s:ud" + a[len("u_delayed_"):]
+            if key is None:
+                key = next((pre + a for pre in ("x:", "m:", "i:", "p:") if pre + a in R), None)
+            if a == "dt":
+                cols.append(np.full(idx.size, self.dt))
+            elif key is None:
+                raise ConfigError(f"plant {self.plant.name}.{fn_name}", a, "an argument the stepper can bind")
             else:
-                cols.append(np.full(self.n, np.nan))
-        del ident
-        return np.array([fn(*[c[i] for c in cols]) for i in range(self.n)], dtype=float)
+                cols.append(self.W[R[key], idx])
+        res = [np.atleast_1d(np.asarray(fn(*[(int(c[i]) if a in sw else float(c[i])) for c, a in
+                                              zip(cols, self.plant.function_args()[fn_name])]), dtype=float))
+               for i in range(idx.size)]
+        return np.array(res, dtype=float).reshape(idx.size, -1)
 
     def signal(self, S: np.ndarray, name: str) -> np.ndarray:
         """Signal ``name`` of an :meth:`advance` result."""
@@ -659,7 +683,7 @@ class Stepper:
                    t_last_over=pos_or_nan("tlast"), overshoot=np.maximum(W[R["s:os"]], 0.0),
                    t_settle=W[R["s:tset"]].copy(), peak_y=W[R["s:peak"]].copy(), t_end=W[R["s:tend"]].copy(),
                    status=st.copy(), y0=W[R["s:y0"]].copy(), max_pressure_pa=W[R["s:pmax"]].copy(),
-                   final_y=self._measure_now())
+                   final_y=self._py_call("measure", np.arange(self.n))[:, 0])
         t = W[R["s:t"]]
         out["valve_switches"] = W[R["s:nsw"]].copy()
         out["valve_switches_per_s"] = np.where(t > 0, out["valve_switches"] / np.where(t > 0, t, 1.0), 0.0)
