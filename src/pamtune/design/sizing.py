@@ -409,11 +409,8 @@ def _binding(req: Requirements, masks: dict[str, np.ndarray], stroke: np.ndarray
 # ---------------------------------------------------------------------------------------------
 def plot_chart(res: DesignResult, path: str | Path, which: int = 0, n_pressures: int = 4) -> Path:
     """Sizing chart of one design: tension against contraction at several pressures, with the
-    required force point and the load/stroke requirement (Agg backend)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    required force point and the load/stroke requirement."""
+    from matplotlib.figure import Figure
 
     if not res.designs:
         raise ConfigError("--plot", str(path), "a feasible design to plot (nothing fits)")
@@ -422,7 +419,8 @@ def plot_chart(res: DesignResult, path: str | Path, which: int = 0, n_pressures:
     req = res.requirements
     l0 = d["rest_length_m"]
     eps = np.linspace(0, 0.45, 400)
-    fig, ax = plt.subplots(figsize=(7.5, 5))
+    fig = Figure(figsize=(7.5, 5))
+    ax = fig.subplots()
     for k in range(1, n_pressures + 1):
         p = req.pressure_max_pa * k / n_pressures
         ax.plot(100 * eps, m.force(p, l0 * (1 - eps)), label=f"{p / 1e5:.2g} bar")
@@ -441,7 +439,6 @@ def plot_chart(res: DesignResult, path: str | Path, which: int = 0, n_pressures:
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 

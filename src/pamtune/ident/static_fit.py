@@ -561,15 +561,16 @@ def fit_static(model_name: str, data: ForceMap, train: np.ndarray | None = None,
 def plot_fit(model: StaticForceModel, data: ForceMap, train: np.ndarray | None, path: str | Path,
              title: str | None = None) -> Path:
     """Force against length per pressure: measured (filled = training, open = held out, x =
-    slack) and the model (lines). Saved with the Agg backend."""
+    slack) and the model (lines)."""
     import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from matplotlib.figure import Figure
 
     train = np.ones(len(data), bool) if train is None else np.asarray(train, bool)
-    fig, ax = plt.subplots(figsize=(8, 5.5))
-    cmap = plt.get_cmap("viridis")
+    fig = Figure(figsize=(8, 5.5))
+    ax = fig.subplots()
+    cmap = matplotlib.colormaps["viridis"]
     ps = data.pressures
     lg = np.linspace(data.length_m.min() * 0.98, data.length_m.max() * 1.005, 200)
     for j, p in enumerate(ps):
@@ -581,7 +582,7 @@ def plot_fit(model: StaticForceModel, data: ForceMap, train: np.ndarray | None, 
             if sel.any():
                 ax.scatter(data.length_m[sel], data.force_n[sel], marker=mk, facecolors=fc,
                            edgecolors=c if mk == "o" else None, color=c if mk == "x" else None, s=22)
-    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(ps.min() / 1e5, ps.max() / 1e5))
+    sm = ScalarMappable(cmap=cmap, norm=Normalize(ps.min() / 1e5, ps.max() / 1e5))
     fig.colorbar(sm, ax=ax, label="gauge pressure [bar]")
     ax.set_xlabel("muscle length [m]")
     ax.set_ylabel("tension [N]")
@@ -590,7 +591,6 @@ def plot_fit(model: StaticForceModel, data: ForceMap, train: np.ndarray | None, 
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 

@@ -575,8 +575,6 @@ def plot_regret(rows: Sequence[dict[str, Any]], out_dir: str) -> list[str]:
     with the 95 % CI band, log scale.  Returns the file paths."""
     import os
 
-    import matplotlib
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     os.makedirs(out_dir, exist_ok=True)

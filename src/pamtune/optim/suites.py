@@ -560,8 +560,6 @@ def plot_ecdf(result: dict[str, Any], out_dir: str) -> list[str]:
     """ECDF-style plots, one PNG per budget multiple: for each algorithm the fraction of
     (problem, seed) runs whose final log10 regret is <= t, against t (higher and further left is
     better; COCO's runtime ECDFs read the same way across targets).  Returns the file paths."""
-    import matplotlib
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     os.makedirs(out_dir, exist_ok=True)

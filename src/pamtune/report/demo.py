@@ -156,7 +156,7 @@ def step_thesis_gains(p: ParameterSet, rep: DemoReport) -> None:
 
 def step_spread(p: ParameterSet, rep: DemoReport, n: int = 4096, seed: int = 0) -> None:
     """Random gains over the demo box in one batched call: IAE distribution and best responses."""
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     from ..report.plots import plot_response
     from ..sim import simulate, simulate_batch
@@ -174,7 +174,8 @@ def step_spread(p: ParameterSet, rep: DemoReport, n: int = 4096, seed: int = 0) 
     iae = res.cost
     ok = res.ok
     steps = n * round(res.duration_s / p["simulation.dt_s"])
-    fig, ax = plt.subplots(figsize=(6, 3.4))
+    fig = Figure(figsize=(6, 3.4))
+    ax = fig.subplots()
     finite = iae[np.isfinite(iae)]
     ax.hist(np.log10(finite), bins=60, color="tab:blue")
     ax.set_xlabel(f"log10 of the {iae_label}")
@@ -183,7 +184,6 @@ def step_spread(p: ParameterSet, rep: DemoReport, n: int = 4096, seed: int = 0) 
     fig.tight_layout()
     hp = rep.out_dir / "spread_iae_hist.png"
     fig.savefig(hp, dpi=110)
-    plt.close(fig)
     best = np.argsort(np.where(np.isfinite(iae), iae, np.inf))[:3]
     worst_ok = int(np.nanargmax(np.where(ok & np.isfinite(iae), iae, -np.inf)))
     picks = list(best) + [worst_ok]
@@ -214,7 +214,7 @@ def step_spread(p: ParameterSet, rep: DemoReport, n: int = 4096, seed: int = 0) 
 def step_tuning(p: ParameterSet, rep: DemoReport, budget: int = 150,
                 optimizers: tuple[str, ...] = OPTIMIZERS, seed: int = 0) -> None:
     """Tune kp, ki, kd on the IAE with a small budget, several optimisers side by side."""
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     from ..report.plots import plot_response
     from ..sim import simulate
@@ -231,7 +231,8 @@ def step_tuning(p: ParameterSet, rep: DemoReport, budget: int = 150,
         results[name] = tune(p, objective="iae", optimizer=name, budget=budget, bounds=box, seed=seed,
                              batch=max(1, budget // 10))
         rep.timings_s[f"tune_{name}"] = time.perf_counter() - t0
-    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    fig = Figure(figsize=(6.5, 3.8))
+    ax = fig.subplots()
     rows = []
     for name, r in results.items():
         c = r.convergence()
@@ -247,7 +248,6 @@ def step_tuning(p: ParameterSet, rep: DemoReport, budget: int = 150,
     fig.tight_layout()
     cp = rep.out_dir / "tuning_convergence.png"
     fig.savefig(cp, dpi=110)
-    plt.close(fig)
     sims = [simulate(p, **{k: r.recommended[k] for k in ("kp", "ki", "kd")}) for r in results.values()]
     rp = rep.out_dir / "tuning_responses.png"
     plot_response(sims, labels=list(results), path=str(rp), title="Responses of the recommended gains",

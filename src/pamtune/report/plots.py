@@ -1,13 +1,15 @@
-"""Plots of simulated and measured responses."""
+"""Plots of simulated and measured responses.
+
+Drawn on :class:`matplotlib.figure.Figure` objects (matplotlib's object API): no pyplot state and no
+``matplotlib.use()`` here, so importing pamtune never changes the caller's backend; a figure is
+saved with ``fig.savefig`` and shown in a notebook by returning it.
+"""
 from __future__ import annotations
 
 from typing import Sequence
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure
 
 
 def response_window(results: Sequence, factor: float = 4.0, min_fraction: float = 0.02,
@@ -78,7 +80,8 @@ def plot_response(results: Sequence, labels: Sequence[str] | None = None, path: 
     from ..params.labels import labels_for
 
     nrows = 3 if signals else 1
-    fig, axes = plt.subplots(nrows, 1, figsize=(8, 2.6 * nrows + 0.6), sharex=True, squeeze=False)
+    fig = Figure(figsize=(8, 2.6 * nrows + 0.6))
+    axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)
     axes = axes[:, 0]
     lab = labels_for(results[0].params) if results else None
     t0 = float(results[0].t[0]) if results else 0.0
@@ -116,13 +119,12 @@ def plot_response(results: Sequence, labels: Sequence[str] | None = None, path: 
     fig.tight_layout()
     if path:
         fig.savefig(path, dpi=110)
-        plt.close(fig)
     return fig
 
 
 def plot_convergence(costs: np.ndarray, label: str, ax=None, color: str | None = None):
-    """Best-so-far cost against evaluations on ``ax``."""
-    ax = ax or plt.gca()
+    """Best-so-far cost against evaluations on ``ax`` (a new figure's axes when None)."""
+    ax = ax if ax is not None else Figure().subplots()
     c = np.asarray(costs, dtype=float)
     c = np.where(np.isfinite(c), c, np.nan)
     best = np.fmin.accumulate(np.nan_to_num(c, nan=np.inf))

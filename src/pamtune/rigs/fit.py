@@ -542,9 +542,6 @@ def validate_rig(rig: Rig, rec: Recording, part: str | None = None, reestimate: 
 
 def plot_replay(path: str, rig: Rig, rec: Recording, mask: np.ndarray, pred: dict[str, np.ndarray], title: str) -> str:
     """Measured against predicted: stroke against pressure (staircases) or signals against time."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     outs = list(pred)

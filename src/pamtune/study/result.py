@@ -290,11 +290,12 @@ class TuneResult:
         -------
         matplotlib.figure.Figure
         """
-        import matplotlib.pyplot as plt
+        from matplotlib.figure import Figure
 
         conv = self.convergence()
         if ax is None:
-            fig, ax = plt.subplots(figsize=(7, 4))
+            fig = Figure(figsize=(7, 4))
+            ax = fig.subplots()
         else:
             fig = ax.figure
         ax.plot(conv["evals"], conv["best_so_far"], label=f"{self.optimizer}: best observed so far")
@@ -332,8 +333,6 @@ class TuneResult:
         dict
             Paths by kind.
         """
-        import matplotlib.pyplot as plt
-
         from .. import simulate
         from ..io import write_json
         from ..report.plots import plot_response
@@ -342,8 +341,7 @@ class TuneResult:
         paths: dict[str, str] = {}
         conv = self.convergence()
         paths["convergence"] = os.path.join(out_dir, "convergence.png")
-        fig = self.plot(paths["convergence"])
-        plt.close(fig)
+        self.plot(paths["convergence"])
 
         p = self._study.params
         ref = self.reference_evaluator()

@@ -194,8 +194,6 @@ class SweepMap:
         matplotlib.figure.Figure
         """
         import matplotlib
-        if path is not None:
-            matplotlib.use("Agg", force=False)
         import matplotlib.pyplot as plt
         from matplotlib.colors import LogNorm, Normalize
 
@@ -284,9 +282,6 @@ class SweepMap:
         return fig
 
     def _plot_1d(self, path, title):
-        import matplotlib
-        if path is not None:
-            matplotlib.use("Agg", force=False)
         import matplotlib.pyplot as plt
         (name, c), = self.coords.items()
         fig, ax = plt.subplots(figsize=(6, 4))

@@ -335,8 +335,6 @@ def compare_schedule(params: ParameterSet, result: ScheduleResult, eval_points: 
 def write_report(params: ParameterSet, result: ScheduleResult, comparison: Mapping[str, Any],
                  out_dir: str | Path) -> dict[str, str]:
     """Write ``report.md``, ``report.png`` and ``evaluation.csv`` for a schedule and its comparison."""
-    import matplotlib
-    matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
     from matplotlib.colors import TwoSlopeNorm
 
