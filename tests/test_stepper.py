@@ -23,10 +23,10 @@ def pid_closed_loop(st: Stepper, duration_s: float) -> dict[str, np.ndarray]:
     aw = p["controller.anti_windup"] == "clamp"
     dm = p["controller.derivative"] == "measurement"
     corr = {"none": 0, "exp": 1}[p["controller.correction"]]
-    Ts = st.control_period_s
+    Ts = st.sample_s
     e_prev, y_prev, integ, d_prev = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
     u = np.empty(n)
-    for k in range(int(round(duration_s / st.dt)) // st.ctrl_every):
+    for k in range(int(round(duration_s / st.dt)) // st.steps_per_period):
         y, sp = obs["y_measured"], obs["setpoint"]
         for i in range(n):
             e = sp[i] - y[i]
@@ -114,3 +114,31 @@ def test_reset_of_one_lane_and_set_field():
         st.step(np.zeros(3))
     with pytest.raises(ConfigError):
         Stepper("regulator-dmsp10", n=2, control_period_s=1.5e-4)
+
+
+def held_table(U: np.ndarray, period_s: float, sample_s: float) -> np.ndarray:
+    """A (t, u) table that holds ``U[k]`` over period k when read (linearly) at controller samples."""
+    rows = []
+    for k, u in enumerate(U):
+        rows += [(k * period_s, u), ((k + 1) * period_s - 0.25 * sample_s, u)]
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("name, period", [("regulator-dmsp10", 0.01), ("thesis-table1", 0.002)])
+def test_a_long_control_period_equals_the_harness_replaying_the_held_command(name, period):
+    """Dead times stay counted in the set's controller samples (44/96 ms for the regulator, not
+    rounded to the 10 ms period) and the sensor samples at each: the harness replaying the held
+    command table gives the same run."""
+    from pamtune.sim.scenario import Scenario
+
+    st = Stepper(name, n=1, control_period_s=period)
+    rng = np.random.default_rng(1)
+    U = rng.uniform(-0.3, 1.0, 30)
+    S = st.advance(U[:, None])
+    dur = 30 * period
+    b = pl.simulate_batch(name, n=1, duration_s=dur, objective="iae", record=1,
+                          scenario=Scenario.replay_command(held_table(U, period, st.sample_s)))
+    np.testing.assert_allclose(st.metrics()["iae"], b.cost, rtol=1e-12)
+    y = b.signal("y")[0]
+    np.testing.assert_allclose(st.signal(S, "y")[:, 0], y[st.steps_per_period - 1::st.steps_per_period], rtol=1e-12,
+                               atol=1e-15)
