@@ -151,7 +151,18 @@ def settling_only() -> dict:
     return {"static characteristic (cycle 1)": f.estimates, **settling(f.rig)}
 
 
-EXHAUST = ("valves.exhaust_conductance_ratio", "valves.exhaust_dead_time_s", "valves.exhaust_back_pressure_pa")
+EXHAUST = ("valves.exhaust_conductance_ratio", "valves.exhaust_max_flow_kg_per_s", "valves.exhaust_flow_exponent",
+           "valves.exhaust_dead_time_s", "valves.exhaust_back_pressure_pa")
+
+
+def _iso_exhaust(rig, back_pressure: bool):
+    """The rig with an ISO 6358 exhaust (the fill valve's law and b, conductance ratio fitted)."""
+    r = rig.with_values({"valves.exhaust_conductance_ratio": 1.0})
+    r.exhaust_law = "iso6358"
+    drop = ("valves.exhaust_max_flow_kg_per_s",) + (() if back_pressure else ("valves.exhaust_back_pressure_pa",))
+    r.unknowns = {k: b for k, b in rig.unknowns.items() if k not in drop}
+    r.unknowns["valves.exhaust_conductance_ratio"] = (0.05, 20.0)
+    return r
 
 
 def _vent_figures(v: dict) -> dict:
@@ -175,16 +186,18 @@ def rig_b(starts: int) -> dict:
     rig = load_rig(RIG_B)
     rec = read_recording(AARL, rig.recording)
     out = {}
-    variants = [("iso6358 (the rig file)", rig)]
+    variants = [("fill iso6358, exhaust empirical exponent 1 + back pressure (the rig file)", rig)]
+    fexp = rig.with_values({})
+    fexp.unknowns = {**rig.unknowns, "valves.exhaust_flow_exponent": (0.3, 3.0)}
+    variants.append(("exhaust empirical, exponent fitted", fexp))
+    variants.append(("exhaust iso6358 + back pressure", _iso_exhaust(rig, True)))
+    variants.append(("exhaust iso6358 to the atmosphere", _iso_exhaust(rig, False)))
     emp = rig.with_values({"valves.fill_max_flow_kg_per_s": 2e-4, "valves.flow_exponent": 1.0})
     emp.valve_law = "empirical"
     emp.unknowns = {k: b for k, b in rig.unknowns.items()
                     if k not in ("valves.fill_conductance_m3_per_s_pa", "valves.critical_pressure_ratio")}
     emp.unknowns.update({"valves.fill_max_flow_kg_per_s": (1e-6, 1e-1), "valves.flow_exponent": (0.3, 3.0)})
-    variants.append(("empirical law (structure comparison)", emp))
-    noback = rig.with_values({"valves.exhaust_back_pressure_pa": 0.0})
-    noback.unknowns = {k: b for k, b in rig.unknowns.items() if k != "valves.exhaust_back_pressure_pa"}
-    variants.append(("iso6358, exhaust to the atmosphere (no back pressure)", noback))
+    variants.append(("fill empirical too (structure comparison)", emp))
     vent = rec.select("phase:vent")
     iv = np.nonzero(vent)[0]
     half = iv[0] + len(iv) // 2
@@ -216,9 +229,11 @@ def rig_b(starts: int) -> dict:
                "reestimated_on_vent": v0["reestimated"]}
         out[label] = res
     # what the fill cannot know: the exhaust freed on the fill
-    fr = rig.with_values(out["iso6358 (the rig file)"]["estimates"])
-    f = fit_rig(fr, rec, part="phase:fill", names=list(EXHAUST) + ["valves.supply_pressure_pa"], n_starts=1)
-    out["exhaust from the fill"] = {k: {"verdict": f.verdicts[k], "stderr": f.stderr[k]} for k in EXHAUST}
+    fr = rig.with_values(out[variants[0][0]]["estimates"])
+    ex = [k for k in EXHAUST if k in rig.unknowns]
+    fr = fr.with_values({k: rig.get(k) for k in ex})
+    f = fit_rig(fr, rec, part="phase:fill", names=ex + ["valves.supply_pressure_pa"], n_starts=1)
+    out["exhaust from the fill"] = {k: {"verdict": f.verdicts[k], "stderr": f.stderr[k]} for k in ex}
     return out
 
 
@@ -322,8 +337,8 @@ def _report(res: dict) -> None:
                   f"{100 * vn['pressure']:.1f} / {100 * vn['position']:.1f} % | "
                   f"{d['predicted'] / 1e5:.2f} / {d['measured'] / 1e5:.2f} ({d['error_pct']:+.0f} %) | "
                   f"{q['predicted']:.3f} / {q['measured']:.3f} ({q['error_pct']:+.0f} %) | {whole} | {half} |")
-    r = b["iso6358 (the rig file)"]
-    print("\nestimates (fill valve on the fill, exhaust on the vent; iso6358 with back pressure):")
+    r = b[[k for k in b if "(the rig file)" in k][0]]
+    print("\nestimates (fill valve on the fill, exhaust on the vent; the rig file's structure):")
     for k, v in r["estimates"].items():
         print(f"- {k} = {v:.5g} +/- {r['stderr'][k]:.2g}: {r['verdicts'][k]}")
     print(f"\nexhaust from the vent's first half: {json.dumps(r['exhaust from the vent' + chr(39) + 's first half']['estimates'])}")

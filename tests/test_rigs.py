@@ -294,15 +294,14 @@ def test_fit_recovers_valve_rig_and_flags_the_unidentifiable():
     for k in names:
         assert fit.estimates[k] == pytest.approx(true[k], rel=1e-2), k
     # the exhaust valve does not act during the fill: not identifiable from it, and said so
-    start.unknowns = {**start.unknowns, "valves.exhaust_conductance_ratio": (0.05, 20.0)}
-    f2 = fit_rig(start.with_values(true), rec, part="phase:fill", names=["valves.supply_pressure_pa",
-                                                                         "valves.exhaust_conductance_ratio"], n_starts=1)
-    assert "not identifiable" in f2.verdicts["valves.exhaust_conductance_ratio"]
-    assert math.isinf(f2.stderr["valves.exhaust_conductance_ratio"])      # the uncertainty says so too
-    assert f2.estimates["valves.exhaust_conductance_ratio"] == true.get("valves.exhaust_conductance_ratio", 1.0)
+    ex = "valves.exhaust_max_flow_kg_per_s"
+    f2 = fit_rig(start.with_values(true), rec, part="phase:fill", names=["valves.supply_pressure_pa", ex], n_starts=1)
+    assert "not identifiable" in f2.verdicts[ex]
+    assert math.isinf(f2.stderr[ex])      # the uncertainty says so too
+    assert f2.estimates[ex] == rig.get(ex)
     # ... and the validation on the vent says what it matters for
     v = validate_rig(f2.rig, rec, part="phase:vent", reestimate=False)
-    eff = v["not_known_from_fit"]["valves.exhaust_conductance_ratio"]["rms_change_if_off"]
+    eff = v["not_known_from_fit"][ex]["rms_change_if_off"]
     assert eff["pressure"] > 0.05 * np.ptp(rec.signals["pressure"][rec.select("phase:vent")])
     assert math.isfinite(v["signals"]["pressure"]["prediction_std_rms"])
     assert f2.verdicts["valves.supply_pressure_pa"] == "identified"
@@ -374,8 +373,8 @@ def test_cli_rig_b_fill_then_vent_with_per_recording_unknown(tmp_path):
     assert r.returncode == (3 if out["problems"] else 0), r.stderr
     # the whole rig file's unknowns: the exhaust cannot be known from the fill -> not trusted, exit 3
     r2 = _pamtune("fit", "dynamic", AARL, "--config", RIG_B, "--part", "phase:fill", "--starts", "1",
-                  "--fit", "valves.supply_pressure_pa,valves.exhaust_conductance_ratio", cwd=tmp_path)
-    assert r2.returncode == 3 and "valves.exhaust_conductance_ratio is not identifiable" in r2.stderr
+                  "--fit", "valves.supply_pressure_pa,valves.exhaust_max_flow_kg_per_s", cwd=tmp_path)
+    assert r2.returncode == 3 and "valves.exhaust_max_flow_kg_per_s is not identifiable" in r2.stderr
     assert "Traceback" not in r2.stderr
     r = _pamtune("validate", fitted, AARL, "--part", "phase:vent", "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr

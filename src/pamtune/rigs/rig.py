@@ -85,6 +85,10 @@ DEFAULTS: dict[str, tuple[float, str, str]] = {
     "valves.exhaust_dead_time_s": (math.nan, "s", "delay of the exhaust valve (unset: valves.dead_time_s)"),
     "valves.exhaust_critical_pressure_ratio": (math.nan, "-", "ISO 6358 b of the exhaust valve (unset: "
                                                "valves.critical_pressure_ratio)"),
+    "valves.exhaust_max_flow_kg_per_s": (math.nan, "kg/s", "m_max of an empirical-law exhaust (unset: "
+                                         "valves.exhaust_conductance_ratio x valves.fill_max_flow_kg_per_s)"),
+    "valves.exhaust_flow_exponent": (math.nan, "-", "exponent s + f of an empirical-law exhaust (unset: "
+                                     "valves.flow_exponent)"),
     "valves.exhaust_back_pressure_pa": (0.0, "Pa", "gauge pressure the exhaust flows against (a silencer, check "
                                         "valve or a pilot valve's minimum differential); no reverse flow"),
     "gas.temperature_k": (293.15, "K", "gas temperature (isothermal)"),
@@ -153,6 +157,7 @@ class Rig:
     path: str | None = None
     raw: dict[str, Any] = field(default_factory=dict)
     valve_law: str = "iso6358"
+    exhaust_law: str = "iso6358"
 
     # ------------------------------------------------------------------------------------------
     def get(self, key: str) -> float:
@@ -238,6 +243,7 @@ class Rig:
         d.setdefault("hysteresis", {})["kind"] = self.hysteresis
         if self.drive == "valves":
             d.setdefault("valves", {})["law"] = self.valve_law
+            d["valves"]["exhaust_law"] = self.exhaust_law
         d["unknowns"] = {k: [lo, hi] for k, (lo, hi) in self.unknowns.items()}
         d["per_recording"] = {"names": list(self.per_recording)}
         if fitted:
@@ -316,6 +322,10 @@ def rig_from_dict(raw: Mapping[str, Any], source: str | None = None) -> Rig:
     law = valves.pop("law", "iso6358")
     if law not in ("iso6358", "empirical"):
         raise ConfigError("valves.law", law, "'iso6358' or 'empirical' (pamtune.models.valves)", source)
+    exhaust_law = valves.pop("exhaust_law", law)
+    if exhaust_law not in ("iso6358", "empirical"):
+        raise ConfigError("valves.exhaust_law", exhaust_law, "'iso6358' or 'empirical' (pamtune.models.valves; "
+                          "default: valves.law)", source)
     for sec in ("load", "creep", "regulator", "valves", "gas", "sim"):
         for k, v in (valves if sec == "valves" else raw.get(sec, {})).items():
             key = f"{sec}.{k}"
@@ -357,7 +367,7 @@ def rig_from_dict(raw: Mapping[str, Any], source: str | None = None) -> Rig:
         if n_ not in unk:
             raise ConfigError("per_recording.names", n_, "parameters also listed in [unknowns] (they need bounds)", source)
     rig = Rig(name, spec, drive, list(outputs), pos_from, model, hkind, values, model_params, unk, list(per),
-              dict(raw.get("fitted", {})), source, dict(raw), law)
+              dict(raw.get("fitted", {})), source, dict(raw), law, exhaust_law)
     rig.geometry()
     for k, (lo, hi) in unk.items():
         v = rig.get(k)

@@ -12,8 +12,10 @@ Three drives (``[plant] drive``):
 ``valves``
     PWM duties of a fill and an exhaust valve drive the chamber: ISO 6358 flows
     (:func:`pamtune.models.valves.iso6358_flow`) from the supply and to the atmosphere (plus an
-    optional exhaust back pressure, never flowing back; the exhaust may have its own dead time and
-    critical pressure ratio), the ideal
+    optional exhaust back pressure, never flowing back; the exhaust may have its own law
+    (``valves.exhaust_law``: ISO 6358 or the thesis's empirical law of
+    :func:`pamtune.models.valves.empirical_flow`), dead time, critical pressure ratio, flow scale and
+    exponent), the ideal
     gas (:func:`pamtune.models.gas.pressure`) in the muscle's volume
     (:func:`pamtune.models.geometry.volume`) plus a dead volume. The PWM is averaged (duty times the
     open valve's flow; the PWM frequency is not needed, and is often not known).
@@ -221,8 +223,8 @@ def _wsum(w, y):  # pragma: no cover - numba
 
 @njit(cache=True)
 def _valve_loop(vf, ve, dt, m0, y0, radii, weights, p_grid, l_grid, L, n, vdead, ps_abs, p_atm,
-                c_fill, c_exh, b, b_exh, p_exh_down, T_gas, law, m_fill, m_exh, expo, dp_ref, a_up, t_up, a_dn,
-                t_dn):  # pragma: no cover
+                c_fill, c_exh, b, b_exh, p_exh_down, T_gas, law, law_exh, m_fill, m_exh, expo, expo_exh, dp_ref,
+                a_up, t_up, a_dn, t_dn):  # pragma: no cover
     steps = len(vf)
     p_out = np.empty(steps)
     l_out = np.empty(steps)
@@ -239,7 +241,7 @@ def _valve_loop(vf, ve, dt, m0, y0, radii, weights, p_grid, l_grid, L, n, vdead,
         c, s_c = creep_step(c, -l_eq, dt, a_up, t_up, a_dn, t_dn)
         l = -s_c                # the crept length sets the volume
         mdot = (vf[j] * flow(law, ps_abs, p_abs, c_fill, b, T_gas, m_fill, expo, 0.0, dp_ref)
-                - ve[j] * max(flow(law, p_abs, p_exh_down, c_exh, b_exh, T_gas, m_exh, expo, 0.0, dp_ref), 0.0))
+                - ve[j] * max(flow(law_exh, p_abs, p_exh_down, c_exh, b_exh, T_gas, m_exh, expo_exh, 0.0, dp_ref), 0.0))
         m = max(m + mdot * dt, 1e-12)
         p_out[j] = pg
         l_out[j] = l
@@ -302,9 +304,13 @@ def replay(rig: Rig, rec: Recording, mask: np.ndarray | None = None) -> Replay:
                                        _or_default(rig, "valves.exhaust_critical_pressure_ratio",
                                                    rig.get("valves.critical_pressure_ratio")),
                                        p_atm + rig.get("valves.exhaust_back_pressure_pa"), T_gas, LAWS[rig.valve_law],
-                                       rig.get("valves.fill_max_flow_kg_per_s"),
-                                       rig.get("valves.fill_max_flow_kg_per_s") * rig.get("valves.exhaust_conductance_ratio"),
-                                       rig.get("valves.flow_exponent"), rig.get("valves.supply_pressure_pa"),
+                                       LAWS[rig.exhaust_law], rig.get("valves.fill_max_flow_kg_per_s"),
+                                       _or_default(rig, "valves.exhaust_max_flow_kg_per_s",
+                                                   rig.get("valves.fill_max_flow_kg_per_s")
+                                                   * rig.get("valves.exhaust_conductance_ratio")),
+                                       rig.get("valves.flow_exponent"),
+                                       _or_default(rig, "valves.exhaust_flow_exponent", rig.get("valves.flow_exponent")),
+                                       rig.get("valves.supply_pressure_pa"),
                                        rig.get("creep.up_fraction"), rig.get("creep.up_tau_s"),
                                        rig.get("creep.down_fraction"), rig.get("creep.down_tau_s"))
             tt = np.concatenate([[t[0]], tau + dt])

@@ -340,6 +340,8 @@ def _map_valves(r: Rig, base: str) -> PlantMapping:
     if r.get("valves.dead_time_s") > 1e-3:
         not_rep.append(f"valve dead time {r.get('valves.dead_time_s'):.3g} s: pam-valves has a first-order valve lag "
                        f"(the set's {float(bset['valve.switching_time_s']):g} s) and no dead time")
+    if r.exhaust_law != "iso6358":
+        not_rep.append(f"exhaust law '{r.exhaust_law}': pam-valves' exhaust is the fill valve's ISO 6358 law")
     d_exh = r.get("valves.exhaust_dead_time_s")
     if not math.isnan(d_exh) and d_exh > 1e-3:
         not_rep.append(f"exhaust dead time {d_exh:.3g} s: pam-valves has one valve lag and no dead time")
