@@ -339,7 +339,7 @@ def params_from_toml(plant: Plant, doc: Mapping[str, Any], *, name: str, source:
             continue
         if key in sections and isinstance(val, dict):
             values.update({f"{key}.{k}": v for k, v in val.items()})
-        elif key in ("meta", "tune", "tuning", "labels", "sweep", "objective"):
+        elif key in ("meta", "tune", "tuning", "labels", "sweep", "objective", "robust"):
             extra[key] = val
         else:
             raise ConfigError(key, val, "a table among " + ", ".join(sorted(sections) + ["meta", "tune"]), source)
