@@ -25,7 +25,7 @@ from ..errors import PamtuneError
 
 #: Sub-command modules, in the order ``--help`` lists them. A module that is absent is skipped.
 COMMANDS = [
-    "simulate", "params", "demo", "tune", "benchmark", "sweep", "plot", "schedule",
+    "simulate", "params", "demo", "tune", "learn", "benchmark", "sweep", "plot", "schedule",
     "fit", "design", "bench", "track", "validate",
 ]
 

@@ -83,9 +83,11 @@ def trial_id_for(study_name: str, eval_index: int, x: np.ndarray) -> str:
     return f"{_safe(study_name)}:{int(eval_index):06d}-{h}"
 
 
-def parse_bounds(bounds: Any, names: Sequence[str] | None = None) -> tuple[list[str], np.ndarray]:
+def parse_bounds(bounds: Any, names: Sequence[str] | None = None, check_fields: bool = True
+                 ) -> tuple[list[str], np.ndarray]:
     """Validate bounds given as ``{"kp": (0, 5000), ...}``, ``"kp=0:5000,ki=0:4000"`` or a list of
-    pairs (with ``names``).
+    pairs (with ``names``). ``check_fields=False``: the names are not simulator fields (a policy's
+    weights, :mod:`pamtune.study.learn`); only the pairs are checked.
 
     Returns
     -------
@@ -142,6 +144,9 @@ def parse_bounds(bounds: Any, names: Sequence[str] | None = None) -> tuple[list[
             raise ConfigError(f"bounds.{k}", p, "a (lo, hi) pair of numbers") from None
         if not (math.isfinite(lo) and math.isfinite(hi)) or not lo < hi:
             raise ConfigError(f"bounds.{k}", f"{p[0]}:{p[1]}", "finite LO < HI")
+        if not check_fields:
+            out[i] = lo, hi
+            continue
         try:
             key = resolve_key(k)
         except ConfigError:
@@ -238,7 +243,8 @@ class Study:
         if not isinstance(evaluator, Evaluator):
             raise ConfigError("evaluator", evaluator, "an object with names, noisy and evaluate(X, trial_ids)")
         self.evaluator = evaluator
-        self.names, self.bounds = parse_bounds(bounds, list(evaluator.names))
+        self.names, self.bounds = parse_bounds(bounds, list(evaluator.names),
+                                               check_fields=not getattr(evaluator, "free_parameters", False))
         if optimizer is None:  # the measured default for noisy, budgeted studies (issue 14)
             optimizer = optim.DEFAULT
         if not isinstance(optimizer, str) or optimizer not in optim.available():

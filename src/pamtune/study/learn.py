@@ -1,0 +1,326 @@
+"""Learning a control law: an MLP policy's weights optimised in a resumable study, against the
+PID tuned by the default tuner at the same simulation budget, on the same scenario set.
+
+The common case::
+
+    from pamtune.study.learn import learn, scenario_draws
+    S = scenario_draws("thesis-table1")                 # the config's [robust] set (or the default)
+    res = learn("thesis-table1", S, budget=1800, storage="out/study.db")
+    res.policy.save("policy.npz"); res.summary()        # {"policy": {"iae", "ci95", ...}, "pid": {...}}
+
+What an evaluation is
+    One weight vector (or one gain set) simulated on every scenario of the set (``S`` instances:
+    set-points, loads, plant variations drawn once, common to every evaluation) in one batch of
+    :func:`pamtune.plants.simulate_batch` (a population of ``k`` policies = ``k S`` instances,
+    per-instance weights: one batch per generation); its cost is the set's reduction (``mean`` by
+    default) of the objective (IAE by default). The optimiser sees ``w = w0 + delta`` with
+    ``delta`` in ``[-r, r]`` per weight (``w0``: the policy that equals the set's PID, see
+    :meth:`pamtune.control.policy.MLPSpec.initial`), so box-bounded :mod:`pamtune.optim`
+    algorithms work as well as CMA-ES.
+Fair comparison
+    The PID (``kp, ki, kd`` in the set's tuning box) is tuned by :data:`pamtune.optim.DEFAULT`
+    with the same number of evaluations, each on the same ``S`` scenarios: the same simulation
+    budget. Both are scored on that set and on a fresh, held-out draw of it (other seed).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..errors import ConfigError
+
+__all__ = ["scenario_draws", "ScenarioEvaluator", "learn", "LearnResult", "score", "DEFAULT_LEARNER",
+           "DELTA_RANGE"]
+
+#: The default optimiser over the weights (pycma's CMA-ES through :mod:`pamtune.optim`).
+DEFAULT_LEARNER = "cma"
+#: ``delta`` bounds per weight around the PID-equivalent start.
+DELTA_RANGE = 3.0
+#: The default scenario set when a config has no ``[robust]`` table: set-point x U(0.6, 1.4),
+#: load and supply x U(0.8, 1.2) (the first field of each list the plant has), 8 scenarios, seed 0.
+DEFAULT_VARIATION = {"scenario.setpoint": (0.6, 1.4),
+                     "load": (("load.mass_kg", "joint.inertia_kg_m2"), (0.8, 1.2)),
+                     "supply": (("supply.gauge_pressure_pa", "regulator.p_max_pa"), (0.8, 1.2))}
+
+
+def scenario_draws(params: Any, table: Mapping[str, Any] | None = None, *, seed_offset: int = 0
+                   ) -> dict[str, Any]:
+    """The scenario set of a config: ``{"inputs": {field: (S,) array}, "samples": S, "reduce",
+    "seed", "noise_std", "uncertainty"}``.
+
+    From ``table`` or the config's ``[robust]`` table (keys of
+    :func:`pamtune.sweep.robust.robust_spec`; the uncertain fields may be any per-instance field of
+    the plant, ``scenario.setpoint`` included), else :data:`DEFAULT_VARIATION`. ``seed_offset``
+    draws another set of the same distribution (the held-out set).
+    """
+    from ..plants import load, plant_of
+    from ..sweep.robust import robust_spec, sample_uncertainty
+
+    p = load(params)
+    pl = plant_of(p)
+    fields = {f.key: f for f in pl.lane_fields}
+    tab = table if table is not None else (getattr(p, "extra", {}) or {}).get("robust")
+    if tab:
+        spec = robust_spec(tab, fields)
+    else:
+        unc: dict[str, Any] = {}
+        for key, v in DEFAULT_VARIATION.items():
+            if key in fields:
+                lo, hi = v
+                unc[key] = ["uniform", lo * float(p[key]), hi * float(p[key])]
+                continue
+            names, (lo, hi) = v
+            for k in names:
+                if k in fields:
+                    unc[k] = ["uniform", lo * float(p[k]), hi * float(p[k])]
+                    break
+        spec = {"samples": 8, "reduce": "mean", "seed": 0, "noise_std": None, "uncertainty": unc}
+    seed = (spec["seed"] or 0) + int(seed_offset)
+    draws = sample_uncertainty({k: tuple(v) if isinstance(v, list) else v for k, v in spec["uncertainty"].items()},
+                               spec["samples"], seed, fields=fields)
+    if spec["noise_std"] is not None:
+        draws["sensor.noise_std"] = np.full(spec["samples"], float(spec["noise_std"]))
+    return {**spec, "seed": seed, "inputs": draws}
+
+
+class ScenarioEvaluator:
+    """A study evaluator (:class:`pamtune.study.Evaluator`): each point is a PID gain set
+    (``law="pid"``) or a weight offset ``delta`` (``law="mlp"``), simulated on every scenario of
+    ``draws`` in one batch; its cost is the set's reduction of ``objective``.
+
+    Parameters
+    ----------
+    params : parameter set of any plant
+    draws : dict
+        :func:`scenario_draws`.
+    law : {"pid", "mlp"}
+    spec : MLPSpec, optional
+        The policy's shape (``law="mlp"``).
+    w0 : array, optional
+        The weights at ``delta = 0``.
+    objective : str
+    duration_s : float, optional
+    count_switches : bool
+        Store ``switches_per_s`` per evaluation (the set's mean).
+    """
+
+    noisy = False
+
+    def __init__(self, params: Any, draws: Mapping[str, Any], law: str = "pid", spec: Any = None, w0: Any = None,
+                 objective: str = "iae", duration_s: float | None = None, threads: int | None = None,
+                 count_switches: bool = True):
+        from .. import objectives
+        from ..plants import load
+
+        self.params = load(params)
+        self.draws = draws
+        self.law = law
+        self.spec = spec
+        self.w0 = None if w0 is None else np.asarray(w0, dtype=float)
+        self.objective = objective
+        self._objective = objectives.get(objective)
+        self.objective_name = self._objective.name
+        self.duration_s = duration_s
+        self.threads = threads
+        self.count_switches = count_switches
+        if law == "mlp":
+            if spec is None or self.w0 is None or self.w0.shape != (spec.n_weights,):
+                raise ConfigError("ScenarioEvaluator", "law='mlp'", "a spec and a start vector w0 of its length")
+            self.names = [f"w{j:03d}" for j in range(spec.n_weights)]
+            self.free_parameters = True   # not simulator fields (Study's bounds check)
+            self.preferred_batch = 64
+        elif law == "pid":
+            self.names = ["kp", "ki", "kd"]
+            self.preferred_batch = 64
+        else:
+            raise ConfigError("law", law, "'pid' or 'mlp'")
+        self.calls = 0
+        self.simulations = 0
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "scenario-set", "law": self.law, "objective": self.objective_name,
+                "samples": int(self.draws["samples"]), "seed": self.draws["seed"], "duration_s": self.duration_s,
+                "policy": None if self.spec is None else self.spec.to_json()}
+
+    def noise_free(self) -> "ScenarioEvaluator":
+        return self
+
+    def simulate(self, X: np.ndarray, draws: Mapping[str, Any] | None = None, record: int = 0):
+        """The batch of ``len(X) x S`` instances (weights rows or gain sets) and its per-sample costs."""
+        from ..plants import simulate_batch
+
+        d = self.draws if draws is None else draws
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        k, S = X.shape[0], int(d["samples"])
+        inputs = {key: np.tile(np.asarray(v, dtype=float), k) for key, v in d["inputs"].items()}
+        kw: dict[str, Any] = {}
+        if self.law == "mlp":
+            kw = dict(policy=self.spec, policy_weights=self.w0[None, :] + X, policy_index=np.repeat(np.arange(k), S))
+        else:
+            inputs.update({nm: np.repeat(X[:, j], S) for j, nm in enumerate(self.names)})
+        b = simulate_batch(self.params, objective=self._objective, inputs=inputs, n=k * S, duration_s=self.duration_s,
+                           threads=self.threads, count_switches=self.count_switches, seed=int(d["seed"]),
+                           record=record, **kw)
+        self.simulations += k * S
+        return b, np.asarray(b.cost, dtype=float).reshape(k, S)
+
+    def evaluate(self, X: np.ndarray, trial_ids: list[str]):
+        from ..sweep.robust import reduce_costs
+        from .evaluator import EvalResult
+
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        if X.shape[1] != len(self.names) or len(trial_ids) != X.shape[0]:
+            raise ConfigError("evaluate(X, trial_ids)", f"X{X.shape}, {len(trial_ids)} ids",
+                              f"X of shape (n, {len(self.names)}) and n trial ids")
+        self.calls += 1
+        b, C = self.simulate(X)
+        cost = reduce_costs(C, self.draws["reduce"])
+        S = C.shape[1]
+        m = b.metrics
+        metrics = {"iae": np.asarray(m["iae"], float).reshape(-1, S).mean(axis=1)}
+        if self.count_switches:
+            metrics["switches_per_s"] = np.asarray(m["switches_per_s"], float).reshape(-1, S).mean(axis=1)
+        status = np.asarray(b.status).reshape(-1, S).max(axis=1)
+        return EvalResult(cost, status, metrics, {})
+
+
+def score(ev: ScenarioEvaluator, x: np.ndarray, draws: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """IAE (mean over the scenarios, 95 % t interval), overshoot, settling, switches per second
+    and the failed count of one point on ``draws`` (default the evaluator's set)."""
+    from scipy import stats
+
+    b, C = ev.simulate(np.asarray(x, dtype=float)[None, :], draws)
+    c = C[0]
+    fin = c[np.isfinite(c)]
+    m = b.metrics
+    n = fin.size
+    mean = float(fin.mean()) if n else math.inf
+    h = float(stats.t.ppf(0.975, n - 1) * fin.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan
+    out = {"iae": mean, "ci95": [mean - h, mean + h], "samples": int(c.size), "failed": int(c.size - n),
+           "overshoot_pct": float(np.nanmean(m["overshoot_pct"])), "t_settle_s": float(np.nanmean(m["t_settle"])),
+           "per_scenario": [float(v) for v in c]}
+    if "switches_per_s" in m:
+        out["switches_per_s"] = float(np.mean(m["switches_per_s"]))
+    return out
+
+
+@dataclass
+class LearnResult:
+    """What :func:`learn` returns: the learned policy, the tuned PID, their scores and the studies."""
+
+    policy: Any
+    pid_gains: dict[str, float]
+    scores: dict[str, Any]
+    policy_study: Any
+    pid_study: Any
+    draws: dict[str, Any]
+    heldout: dict[str, Any]
+    wall_s: float
+
+    def summary(self) -> dict[str, Any]:
+        return self.scores
+
+
+def learn(params: Any, draws: Mapping[str, Any] | None = None, *, optimizer: str = DEFAULT_LEARNER,
+          budget: int = 1800, seed: int = 0, storage: Any = None, study_name: str | None = None,
+          hidden: tuple[int, int] = (8, 8), duration_s: float | None = None, pid_optimizer: str | None = None,
+          options: Mapping[str, Any] | None = None, progress: bool = False, objective: str = "iae",
+          threads: int | None = None, pid: bool = True) -> LearnResult:
+    """Learn an MLP policy for ``params`` and tune its PID at the same budget (module docstring).
+
+    Parameters
+    ----------
+    params : parameter set of any plant
+    draws : dict, optional
+        :func:`scenario_draws` (default: the config's set).
+    optimizer : str
+        A :mod:`pamtune.optim` name for the weights (default :data:`DEFAULT_LEARNER`).
+    budget : int
+        Evaluations (each on every scenario) for the policy; the PID gets the same.
+    seed : int
+        Optimiser seeds (both studies) and the hidden layers' start.
+    storage : str or None
+        SQLite file / Optuna URL of both studies (resumable: rerun to continue); None in memory.
+    hidden : (int, int)
+        The hidden layers.
+    duration_s : float, optional
+        Simulated time per scenario (default the set's).
+    pid_optimizer : str, optional
+        Default :data:`pamtune.optim.DEFAULT`.
+    pid : bool
+        Also tune and score the PID.
+    """
+    import time
+
+    import optuna
+
+    from .. import optim
+    from ..control.policy import Policy, spec_for
+    from ..plants import default_bounds, load, plant_of
+    from .runner import Study
+
+    t0 = time.perf_counter()
+    p = load(params)
+    d = dict(draws) if draws is not None else scenario_draws(p)
+    held = scenario_draws(p, {k: d[k] for k in ("samples", "reduce", "seed", "noise_std", "uncertainty")},
+                          seed_offset=1000)
+    y0 = float(_y0(p))
+    step = abs(float(p["scenario.setpoint"]) - y0)
+    spec = spec_for(p, hidden)
+    if step > 0:
+        from dataclasses import replace
+        spec = replace(spec, y_s=step)
+    kp, ki, kd = (float(p[f"controller.{k}"]) for k in ("kp", "ki", "kd"))
+    w0 = spec.initial(kp, ki, kd, seed=seed)
+    name = study_name or f"{p.name}-learn-s{seed}"
+    ev = ScenarioEvaluator(p, d, "mlp", spec, w0, objective=objective, duration_s=duration_s, threads=threads)
+    verbosity = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        bounds = {nm: (-DELTA_RANGE, DELTA_RANGE) for nm in ev.names}
+        opts = dict(options or {})
+        if optimizer == "cma":
+            opts.setdefault("sigma0", 0.1)   # 0.1 of the box: 0.6 per weight around the PID start
+        st = Study(ev, bounds, optimizer=optimizer, budget=budget, seed=seed, options=opts, storage=storage,
+                   study_name=name + "-policy", params=p, objective=ev.objective_name)
+        pres = st.run(progress=progress)
+        best = pres.best_observed["gains"]
+        delta = np.array([best[nm] for nm in ev.names]) if best else np.zeros(spec.n_weights)
+        w = w0 + delta
+        pol = Policy(spec, w, meta={"config": getattr(p, "name", None), "optimizer": optimizer, "budget": budget,
+                                    "seed": seed, "plant": plant_of(p).name})
+        scores: dict[str, Any] = {"policy": score(ev, delta), "policy_heldout": score(ev, delta, held),
+                                  "policy_start": score(ev, np.zeros(spec.n_weights))}
+        pid_gains: dict[str, float] = {}
+        pst = None
+        if pid:
+            evp = ScenarioEvaluator(p, d, "pid", objective=objective, duration_s=duration_s, threads=threads)
+            pst = Study(evp, default_bounds(p), optimizer=pid_optimizer or optim.DEFAULT, budget=budget, seed=seed,
+                        storage=storage, study_name=name + "-pid", params=p, objective=evp.objective_name)
+            pidres = pst.run(progress=progress)
+            g = pidres.best_observed["gains"] or {"kp": kp, "ki": ki, "kd": kd}
+            pid_gains = {k: float(g[k]) for k in ("kp", "ki", "kd")}
+            x = np.array([pid_gains[k] for k in ("kp", "ki", "kd")])
+            scores["pid"] = {**score(evp, x), "gains": pid_gains}
+            scores["pid_heldout"] = score(evp, x, held)
+            scores["pid_config_gains"] = score(evp, np.array([kp, ki, kd]))
+        scores["budget"] = {"evaluations": int(budget), "scenarios_per_evaluation": int(d["samples"]),
+                            "simulations_each": int(budget) * int(d["samples"]), "optimizer": optimizer,
+                            "pid_optimizer": pid_optimizer or optim.DEFAULT}
+        scores["policy_spec"] = spec.to_json()
+    finally:
+        optuna.logging.set_verbosity(verbosity)
+    wall = time.perf_counter() - t0
+    scores["wall_s"] = wall
+    return LearnResult(pol, pid_gains, scores, st, pst, d, held, wall)
+
+
+def _y0(p) -> float:
+    """The output at rest before the step (a 1-sample run)."""
+    from ..plants import simulate_batch
+
+    b = simulate_batch(p, n=1, duration_s=float(p["simulation.dt_s"]) * 2)
+    return float(b.metrics["y0"][0])
