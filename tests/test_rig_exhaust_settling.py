@@ -64,12 +64,13 @@ def _reference(t_eval, p0, t_open, mdot):
 def test_exhaust_against_back_pressure_matches_solve_ivp(tmp_path, law):
     p0, pb, t_cmd, d = 3.0e5, 1.2e5, 0.1, 0.05
     if law == "empirical":
-        m_max, s, dp_ref = 2.5e-4, 1.0, 4e5
+        m_max, s, dp_ref = 2.5e-4, 1.0, 2.5e5      # its own reference, not the 4 bar supply
 
         def mdot(p):     # thesis eq. 6.6 as pamtune reads it, against the back pressure, never back
             x = (p - P_ATM - pb) / dp_ref
             return m_max * (1.0 - math.exp(-abs(x) ** s)) if x > 0 else 0.0
-        ex = {"exhaust_law": "empirical", "exhaust_max_flow_kg_per_s": m_max, "exhaust_flow_exponent": s}
+        ex = {"exhaust_law": "empirical", "exhaust_max_flow_kg_per_s": m_max, "exhaust_flow_exponent": s,
+              "exhaust_reference_pa": dp_ref}
     else:
         C, b = 3e-10, 0.2
 

@@ -89,6 +89,8 @@ DEFAULTS: dict[str, tuple[float, str, str]] = {
                                          "valves.exhaust_conductance_ratio x valves.fill_max_flow_kg_per_s)"),
     "valves.exhaust_flow_exponent": (math.nan, "-", "exponent s + f of an empirical-law exhaust (unset: "
                                      "valves.flow_exponent)"),
+    "valves.exhaust_reference_pa": (math.nan, "Pa", "reference difference dP_ref of an empirical-law exhaust (unset: "
+                                    "the supply gauge pressure; set it where the supply changes between recordings)"),
     "valves.exhaust_back_pressure_pa": (0.0, "Pa", "gauge pressure the exhaust flows against (a silencer, check "
                                         "valve or a pilot valve's minimum differential); no reverse flow"),
     "gas.temperature_k": (293.15, "K", "gas temperature (isothermal)"),

@@ -224,7 +224,7 @@ def _wsum(w, y):  # pragma: no cover - numba
 @njit(cache=True)
 def _valve_loop(vf, ve, dt, m0, y0, radii, weights, p_grid, l_grid, L, n, vdead, ps_abs, p_atm,
                 c_fill, c_exh, b, b_exh, p_exh_down, T_gas, law, law_exh, m_fill, m_exh, expo, expo_exh, dp_ref,
-                a_up, t_up, a_dn, t_dn):  # pragma: no cover
+                dp_ref_exh, a_up, t_up, a_dn, t_dn):  # pragma: no cover
     steps = len(vf)
     p_out = np.empty(steps)
     l_out = np.empty(steps)
@@ -241,7 +241,7 @@ def _valve_loop(vf, ve, dt, m0, y0, radii, weights, p_grid, l_grid, L, n, vdead,
         c, s_c = creep_step(c, -l_eq, dt, a_up, t_up, a_dn, t_dn)
         l = -s_c                # the crept length sets the volume
         mdot = (vf[j] * flow(law, ps_abs, p_abs, c_fill, b, T_gas, m_fill, expo, 0.0, dp_ref)
-                - ve[j] * max(flow(law_exh, p_abs, p_exh_down, c_exh, b_exh, T_gas, m_exh, expo_exh, 0.0, dp_ref), 0.0))
+                - ve[j] * max(flow(law_exh, p_abs, p_exh_down, c_exh, b_exh, T_gas, m_exh, expo_exh, 0.0, dp_ref_exh), 0.0))
         m = max(m + mdot * dt, 1e-12)
         p_out[j] = pg
         l_out[j] = l
@@ -311,6 +311,7 @@ def replay(rig: Rig, rec: Recording, mask: np.ndarray | None = None) -> Replay:
                                        rig.get("valves.flow_exponent"),
                                        _or_default(rig, "valves.exhaust_flow_exponent", rig.get("valves.flow_exponent")),
                                        rig.get("valves.supply_pressure_pa"),
+                                       _or_default(rig, "valves.exhaust_reference_pa", rig.get("valves.supply_pressure_pa")),
                                        rig.get("creep.up_fraction"), rig.get("creep.up_tau_s"),
                                        rig.get("creep.down_fraction"), rig.get("creep.down_tau_s"))
             tt = np.concatenate([[t[0]], tau + dt])
