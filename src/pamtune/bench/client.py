@@ -234,22 +234,6 @@ def _describe(exc: Exception | None) -> str:
     return str(exc)
 
 
-def _eval_result_cls() -> Any:
-    try:
-        from ..study.evaluator import EvalResult
-        return EvalResult
-    except ImportError:  # pragma: no cover - the study room not installed
-        from dataclasses import dataclass, field
-
-        @dataclass
-        class EvalResult:  # type: ignore[no-redef]
-            costs: np.ndarray
-            status: np.ndarray
-            metrics: dict = field(default_factory=dict)
-            info: dict = field(default_factory=dict)
-        return EvalResult
-
-
 class BenchEvaluator:
     """Evaluate gain vectors on a bench server (the :class:`pamtune.study.Evaluator` protocol).
 
@@ -344,7 +328,9 @@ class BenchEvaluator:
         for w, c in zip(why, costs):
             if not np.isfinite(c):
                 log.warning("bench trial failed: %s", w)
-        return _eval_result_cls()(costs, status, metrics, {"bench_status": why})
+        from ..study.evaluator import EvalResult
+
+        return EvalResult(costs, status, metrics, {"bench_status": why})
 
     def _run(self, trial_id: str, gains: Mapping[str, float]) -> dict[str, Any]:
         return self.client.run_trial(trial_id, gains, self.profile, self.duration_s)

@@ -168,16 +168,9 @@ def resolve_settings(args: argparse.Namespace, params: Any) -> dict[str, Any]:
 
 
 def _bench_evaluator(s: dict[str, Any], params: Any) -> Any:
-    import importlib
+    from ..bench import client as mod
 
     url = s["bench"]
-    try:
-        mod = importlib.import_module("pamtune.bench.client")
-    except ModuleNotFoundError as exc:
-        if exc.name in ("pamtune.bench", "pamtune.bench.client"):
-            raise ConfigError("--bench", url, "a bench client: pamtune.bench.client is not part of "
-                              "this installation yet (simulate without --bench)") from None
-        raise
     secret = None
     if s["secret_file"]:
         try:
