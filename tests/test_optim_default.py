@@ -215,3 +215,59 @@ def test_smac_peer_protocol_and_incumbent_rule():
     assert np.allclose(opt.recommend(), [inc["x0"], inc["x1"]])
     again = po.make("smac", **kw)
     assert again.replay(np.vstack(Xs), np.concatenate(ys)) is True, "seeded SMAC replays exactly"
+
+
+# ------------------------------------------------------------------------- ncma-auto (issue 14)
+def _rotated_ellipsoid(U):
+    q, _ = np.linalg.qr(np.random.default_rng(3).standard_normal((3, 3)))
+    Z = (np.atleast_2d(U) - 0.4) @ q.T
+    return np.sum(Z ** 2 * np.array([1.0, 30.0, 900.0]), axis=1)
+
+
+def test_landscape_test_separates_additive_separable_from_coupled_multiplicative():
+    from pamtune.optim.hybrid import landscape_test
+    rng = np.random.default_rng(0)
+    U = rng.random((150, 3))
+    sep = np.sum((U - 0.3) ** 2, axis=1) * 10 + np.sin(6 * U[:, 0])      # sum of 1-D terms
+    a = landscape_test(U, sep + 0.5 * rng.standard_normal(150))           # additive noise
+    assert a["sep_ratio"] < 1.05 and abs(a["het_rho"]) < 0.3
+    f = _rotated_ellipsoid(U)
+    b = landscape_test(U, f * np.exp(rng.standard_normal(150)))           # multiplicative noise
+    assert b["sep_ratio"] > 1.05 or b["het_rho"] > 0.55
+    c = landscape_test(U, f + 0.01 * rng.standard_normal(150))            # coupled, additive
+    assert c["sep_ratio"] > 2.0
+    assert landscape_test(U[:8], sep[:8]) is None                         # too few points
+
+
+def test_ncma_auto_is_an_ncma_run_unless_it_hands_off():
+    kw = dict(bounds=[(0.0, 1.0)] * 3, seed=5, noisy=True, budget=64)
+    rng_a, rng_b = np.random.default_rng(1), np.random.default_rng(1)
+    a, b = po.make("ncma-auto", **kw), po.make("ncma", **kw)
+    for _ in range(64):
+        Xa, Xb = a.ask(1), b.ask(1)
+        assert np.array_equal(Xa, Xb)
+        a.tell(Xa, _rotated_ellipsoid(Xa) * np.exp(rng_a.standard_normal(1)))
+        b.tell(Xb, _rotated_ellipsoid(Xb) * np.exp(rng_b.standard_normal(1)))
+    assert a.decision["to"] == "ncma" and a.decision["at"] == 16
+    assert np.array_equal(a.recommend(), b.recommend())
+
+
+def test_ncma_auto_hands_a_separable_additive_landscape_to_swoa():
+    from pamtune.optim.benchmark import PROBLEMS
+    p = PROBLEMS["J1"]
+    opt = po.make("ncma-auto", bounds=p.bounds, seed=1, noisy=True, budget=100)
+    noise = np.random.default_rng([1, p.index])
+    X_all = []
+    while not opt.done:
+        X = opt.ask(1)
+        X_all.append(X[0])
+        opt.tell(X, p.f(X) + p.noise_sd * noise.standard_normal(1))
+    assert opt.decision["to"] == "swoa" and opt.phase == 2
+    assert opt.recommendation_rule == "model-min"
+    late = np.array(X_all[60:])            # swoa's scheduled windows: narrower than the box
+    assert np.all(np.ptp(late, axis=0) < 0.8 * 10.0)
+    r = opt.recommend()
+    assert np.all(np.abs(r) <= 5.0)
+    with pytest.raises(ConfigError) as e:
+        po.make("ncma-auto", bounds=p.bounds, probe=1.5)
+    assert e.value.field == "ncma-auto.probe"

@@ -41,6 +41,7 @@ REGISTRY: dict[str, str] = {
     "swoa": "swoa:SWOA",
     "ncma": "ncma:NoisyCMA",
     "ncma-swoa": "hybrid:CMAThenSWOA",
+    "ncma-auto": "hybrid:NoisyAuto",
     "skopt": "peers:SkoptBO",
     "optuna-tpe": "peers:OptunaTPE",
     "optuna-gp": "peers:OptunaGP",
