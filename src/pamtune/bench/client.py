@@ -186,15 +186,19 @@ class BenchClient:
         return self.request("abort")
 
     def submit(self, trial_id: str, gains: Mapping[str, float], profile: Sequence[Sequence[float]],
-               duration_s: float) -> dict[str, Any]:
-        """Queue a trial (or get its stored result); returns the reply body."""
+               duration_s: float, policy: Any = None) -> dict[str, Any]:
+        """Queue a trial (or get its stored result); returns the reply body. ``policy``: a learned
+        :class:`pamtune.control.policy.Policy` run instead of the PID (sent as arrays)."""
         body = {"trial_id": str(trial_id), "gains": {k: float(gains[k]) for k in ("kp", "ki", "kd")},
                 "profile": [[float(t), float(v)] for t, v in profile], "duration_s": float(duration_s)}
+        if policy is not None:
+            body["policy"] = policy.to_message()
         return self.request("run", body)
 
     def run_trial(self, trial_id: str, gains: Mapping[str, float], profile: Sequence[Sequence[float]],
-                  duration_s: float, timeout_s: float | None = None) -> dict[str, Any]:
-        """Run one trial to its result (submits, polls, re-submits if the server lost it).
+                  duration_s: float, timeout_s: float | None = None, policy: Any = None) -> dict[str, Any]:
+        """Run one trial to its result (submits, polls, re-submits if the server lost it); with
+        ``policy`` the server runs that learned policy instead of the PID.
 
         Returns
         -------
@@ -202,12 +206,12 @@ class BenchClient:
             The trial result (``status``, ``trajectory``, ...).
         """
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        r = self.submit(trial_id, gains, profile, duration_s)
+        r = self.submit(trial_id, gains, profile, duration_s, policy)
         while True:
             if r.get("state") == "done":
                 return r["result"]
             if r.get("state") == "retry":
-                r = self.submit(trial_id, gains, profile, duration_s)
+                r = self.submit(trial_id, gains, profile, duration_s, policy)
                 continue
             if deadline is not None and time.monotonic() > deadline:
                 raise BenchUnavailable(f"trial {trial_id} not finished within {timeout_s} s")
@@ -218,7 +222,7 @@ class BenchClient:
                 if exc.code != "unknown_trial":
                     raise
                 log.warning("bench: trial %s unknown to the server (restarted?); submitting again", trial_id)
-                r = self.submit(trial_id, gains, profile, duration_s)
+                r = self.submit(trial_id, gains, profile, duration_s, policy)
 
 
 def _describe(exc: Exception | None) -> str:
@@ -254,6 +258,10 @@ class BenchEvaluator:
         gives it (:meth:`~pamtune.sim.scenario.Scenario.bench_profile`) and its duration.
     duration_s : float, optional
         Experiment duration (default ``scenario.duration_s``).
+    policy : (MLPSpec, array), optional
+        Tune a learned policy instead of gains: ``(spec, w0)``; a row of ``X`` is then a weight
+        offset (names ``w000``, ...), the server runs ``Policy(spec, w0 + row)`` (sent as arrays)
+        within the same safety limits. ``names`` is ignored.
     **client_kw
         :class:`BenchClient` options (``timeout_s``, ``retries``, ``poll_s``).
     """
@@ -264,13 +272,19 @@ class BenchEvaluator:
 
     def __init__(self, url: str, params: Any, objective: Any = "iae", names: Sequence[str] = ("kp", "ki", "kd"),
                  secret: bytes | str | None = None, profile: Any = None,
-                 duration_s: float | None = None, **client_kw: Any):
+                 duration_s: float | None = None, policy: Any = None, **client_kw: Any):
         from .. import objectives
         from ..sim import as_params
         from ..sim.scenario import Scenario
         self.params = as_params(params)
+        self.policy = None
+        if policy is not None:   # (spec, w0): the rows are weight offsets
+            spec, w0 = policy
+            self.policy = (spec, np.asarray(w0, dtype=float).reshape(spec.n_weights))
+            names = [f"w{j:03d}" for j in range(spec.n_weights)]
+            self.free_parameters = True   # not simulator fields (Study's bounds check)
         self.names = list(names)
-        bad = [n for n in self.names if n not in ("kp", "ki", "kd")]
+        bad = [] if policy is not None else [n for n in self.names if n not in ("kp", "ki", "kd")]
         if bad or not self.names:
             raise ConfigError("names", names, "a non-empty subset of kp, ki, kd")
         self.objective = objectives.get(objective)
@@ -307,9 +321,14 @@ class BenchEvaluator:
         results = []
         for row, tid in zip(X, trial_ids):
             gains = {k: float(self.params[f"controller.{k}"]) for k in ("kp", "ki", "kd")}
-            gains.update({n: float(v) for n, v in zip(self.names, row)})
+            pol = None
+            if self.policy is not None:
+                from ..control.policy import Policy
+                pol = Policy(self.policy[0], self.policy[1] + row)
+            else:
+                gains.update({n: float(v) for n, v in zip(self.names, row)})
             try:
-                res = self._run(tid, gains)
+                res = self._run(tid, gains, pol)
             except BenchRefused as exc:
                 if exc.code == "fault":
                     raise  # a latched fault needs a person; the study stops and resumes later
@@ -332,13 +351,16 @@ class BenchEvaluator:
 
         return EvalResult(costs, status, metrics, {"bench_status": why})
 
-    def _run(self, trial_id: str, gains: Mapping[str, float]) -> dict[str, Any]:
-        return self.client.run_trial(trial_id, gains, self.profile, self.duration_s)
+    def _run(self, trial_id: str, gains: Mapping[str, float], policy: Any = None) -> dict[str, Any]:
+        return self.client.run_trial(trial_id, gains, self.profile, self.duration_s, policy=policy)
 
     def describe(self) -> dict[str, Any]:
         """What a resumed study compares (not the URL: a bench may come back on another port)."""
-        return {"kind": "bench", "objective": self.objective_name, "names": self.names,
-                "profile": [list(p) for p in self.profile], "duration_s": self.duration_s}
+        d = {"kind": "bench", "objective": self.objective_name, "names": self.names,
+             "profile": [list(p) for p in self.profile], "duration_s": self.duration_s}
+        if self.policy is not None:
+            d["policy"] = {"spec": self.policy[0].to_json(), "w0": [float(v) for v in self.policy[1]]}
+        return d
 
     def close(self) -> None:
         """Close the connection."""
@@ -365,17 +387,18 @@ class OfflineBenchEvaluator(BenchEvaluator):
 
     def __init__(self, params: Any, objective: Any = "iae", names: Sequence[str] = ("kp", "ki", "kd"),
                  profile: Sequence[Sequence[float]] | None = None, duration_s: float | None = None,
-                 seed: int | None = None, rate_hz: float | None = None):
+                 seed: int | None = None, rate_hz: float | None = None, policy: Any = None):
         from .server import OfflineBench
-        super().__init__("tcp://127.0.0.1:1", params, objective, names, profile=profile, duration_s=duration_s)
+        super().__init__("tcp://127.0.0.1:1", params, objective, names, profile=profile, duration_s=duration_s,
+                         policy=policy)
         self.bench = OfflineBench(self.params, seed=seed, rate_hz=rate_hz)
         self.experiment_s: list[float] = []
         self.reset_s: list[float] = []
 
-    def _run(self, trial_id: str, gains: Mapping[str, float]) -> dict[str, Any]:
+    def _run(self, trial_id: str, gains: Mapping[str, float], policy: Any = None) -> dict[str, Any]:
         if self.bench.server.state == "fault":
             raise BenchRefused("fault", f"fault latched ({self.bench.server.fault_reason})")
-        res, te, tr = self.bench.run(trial_id, gains, self.profile, self.duration_s)
+        res, te, tr = self.bench.run(trial_id, gains, self.profile, self.duration_s, policy=policy)
         self.experiment_s.append(te)
         self.reset_s.append(tr)
         return res

@@ -226,6 +226,26 @@ def _check_gains(v: dict) -> str | None:
     return None
 
 
+#: Largest policy a run request may carry (weights).
+MAX_POLICY_WEIGHTS = 20000
+
+
+def _check_policy(v: dict) -> str | None:
+    """A learned policy as arrays (:meth:`pamtune.control.policy.Policy.to_message`): its spec and
+    its flat weights, checked by :meth:`~pamtune.control.policy.Policy.from_message` (numpy only)."""
+    from ..control.policy import Policy
+    from ..errors import ConfigError
+
+    w = v.get("weights")
+    if isinstance(w, list) and len(w) > MAX_POLICY_WEIGHTS:
+        return f"at most {MAX_POLICY_WEIGHTS} weights"
+    try:
+        Policy.from_message(v)
+    except (ConfigError, KeyError, TypeError, ValueError) as exc:
+        return str(exc)[:200]
+    return None
+
+
 def _check_profile(v: list) -> str | None:
     prev = -1.0
     for j, pt in enumerate(v):
@@ -246,7 +266,9 @@ AUTH = {"nonce": Field("str", lo=32, hi=32, check=lambda s: None if re.fullmatch
 BODIES: dict[str, dict[str, Field]] = {
     "run": {"trial_id": Field("str", check=_check_trial_id), "gains": Field("dict", check=_check_gains),
             "profile": Field("list", lo=1, hi=MAX_PROFILE_POINTS, check=_check_profile),
-            "duration_s": Field("num", lo=1e-3, hi=3600.0)},
+            "duration_s": Field("num", lo=1e-3, hi=3600.0),
+            # a learned control law instead of the PID (the gains stay: the known-good reset, limits)
+            "policy": Field("dict", required=False, check=_check_policy)},
     "result": {"trial_id": Field("str", check=_check_trial_id)},
     "heartbeat": {}, "status": {}, "reset": {}, "abort": {},
 }
@@ -380,8 +402,9 @@ def parse_url(url: str, field: str = "url") -> tuple[str, int]:
 
 
 def request_digest(body: Mapping[str, Any]) -> str:
-    """SHA-256 of a run request's content (gains, profile, duration): detects a reused trial id."""
-    key = {k: body[k] for k in ("gains", "profile", "duration_s")}
+    """SHA-256 of a run request's content (gains, profile, duration, and the policy when there is
+    one): detects a reused trial id."""
+    key = {k: body[k] for k in ("gains", "profile", "duration_s", "policy") if k in body}
     return hashlib.sha256(canonical(key)).hexdigest()
 
 

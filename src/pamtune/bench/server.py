@@ -367,7 +367,7 @@ class Experiment:
     body: dict[str, Any]
     digest: str
     t_start: float
-    pid: PID
+    pid: Any   # the control law: PID, or a learned policy (pamtune.control.policy.PolicyController)
     y0: float = math.nan
     variation: dict[str, float] = field(default_factory=dict)
     rec: dict[str, list] = field(default_factory=lambda: {k: [] for k in
@@ -930,6 +930,15 @@ class BenchServer:
                    derivative_filter_s=p["controller.derivative_filter_s"],
                    setpoint_weight=p["controller.setpoint_weight"])
 
+    def _make_policy(self, msg: Mapping[str, Any]) -> Any:
+        """A learned policy's controller (numpy only) with the set's derivative filter; its command
+        goes through :meth:`_out` (the duty limit) and every safety check, as the PID's."""
+        from ..control.policy import Policy
+
+        p = self.params
+        return Policy.from_message(dict(msg)).controller(derivative_filter_s=p["controller.derivative_filter_s"],
+                                                         derivative=p["controller.derivative"])
+
     def _abort(self, now: float, reason: str, status: str | None = None, detail: str | None = None) -> None:
         ex = self.current
         log.warning("bench: trial %s aborted: %s%s", ex.trial_id if ex else None, reason,
@@ -987,7 +996,8 @@ class BenchServer:
             with self.lock:
                 body, self.pending = self.pending, None
                 g = body["gains"]
-                self.current = Experiment(body["trial_id"], body, pr.request_digest(body), now, self._make_pid(g))
+                law = self._make_policy(body["policy"]) if "policy" in body else self._make_pid(g)
+                self.current = Experiment(body["trial_id"], body, pr.request_digest(body), now, law)
                 self.last_request_wall = time.monotonic()
                 idle_s = 0.0
             self.current.variation = self.driver.begin_experiment()
@@ -1004,7 +1014,10 @@ class BenchServer:
             else:
                 t_rel = now - ex.t_start
                 sp = ex.setpoint(t_rel)
-                u = ex.pid.update(sp, r.value, dt)
+                if "policy" in ex.body:   # a learned policy also reads the measured pressure (nan: vents)
+                    u = ex.pid.update(sp, r.value, dt, r.pressure_pa)
+                else:
+                    u = ex.pid.update(sp, r.value, dt)
                 df, de = self._out(u)
                 rec = ex.rec
                 for k, v in (("t", t_rel), ("setpoint", sp), ("y", r.value), ("u", u), ("duty_fill", df),
@@ -1177,7 +1190,7 @@ class OfflineBench:
         self.k += 1
 
     def run(self, trial_id: str, gains: Mapping[str, float], profile: Any, duration_s: float,
-            max_s: float = 3600.0) -> tuple[dict[str, Any], float, float]:
+            max_s: float = 3600.0, policy: Any = None) -> tuple[dict[str, Any], float, float]:
         """Run one experiment and the reset after it.
 
         Returns
@@ -1191,6 +1204,8 @@ class OfflineBench:
         srv = self.server
         body = {"trial_id": str(trial_id), "gains": {k: float(gains[k]) for k in ("kp", "ki", "kd")},
                 "profile": [[float(t), float(v)] for t, v in profile], "duration_s": float(duration_s)}
+        if policy is not None:   # a learned policy (pamtune.control.policy.Policy), sent as arrays
+            body["policy"] = policy.to_message()
         pr.validate(body, pr.BODIES["run"], "body.")
         with srv.lock:
             srv.last_request_wall = time.monotonic()
