@@ -52,17 +52,15 @@ from ..errors import ConfigError
 #: Pressure signals observed per plant (stepper signal names).
 PRESSURES = {"pam-valves": ("pressure_gauge_pa",), "regulator-muscle": ("reg_p",), "hysteretic-muscle": ("reg_p",),
              "antagonistic-pair": ("p1", "p2"), "prescribed-pressure": ("pressure_mean",)}
-#: Plants whose commands below 0 act as 0 (their action space starts at 0).
-NONNEGATIVE = {"regulator-muscle", "hysteretic-muscle"}
 BASE_OBS = ["error", "integral", "derivative", "y_measured", "setpoint"]
 
 
 def action_bounds(stepper) -> tuple[float, float]:
-    """The range of commands that act on ``stepper``'s plant (see the module docstring)."""
-    lo, hi = stepper.u_low, stepper.u_high
-    if stepper.plant.name in NONNEGATIVE:
-        lo = max(lo, 0.0)
-    return lo, hi
+    """The range of commands that act on ``stepper``'s plant
+    (:func:`pamtune.sim.stepper.acting_bounds`)."""
+    from ..sim.stepper import acting_bounds
+
+    return acting_bounds(stepper)
 
 
 class _Lanes:

@@ -696,7 +696,8 @@ class Stepper:
         out = {m: np.where(bad, np.inf, W[R["s:" + m]]) for m in ("iae", "itae", "ise")}
         out.update(t98=pos_or_nan("t98"), t10=pos_or_nan("t10"), t90=pos_or_nan("t90"),
                    t_last_over=pos_or_nan("tlast"), overshoot=np.maximum(W[R["s:os"]], 0.0),
-                   t_settle=W[R["s:tset"]].copy(), peak_y=W[R["s:peak"]].copy(), t_end=W[R["s:tend"]].copy(),
+                   t_settle=W[R["s:tset"]].copy(), peak_y=W[R["s:peak"]].copy(), t_peak=W[R["s:tpeak"]].copy(),
+                   t_end=W[R["s:tend"]].copy(),
                    status=st.copy(), y0=W[R["s:y0"]].copy(), max_pressure_pa=W[R["s:pmax"]].copy(),
                    final_y=self._py_call("measure", np.arange(self.n))[:, 0])
         t = W[R["s:t"]]
@@ -704,5 +705,31 @@ class Stepper:
         out["valve_switches_per_s"] = np.where(t > 0, out["valve_switches"] / np.where(t > 0, t, 1.0), 0.0)
         return out
 
+    def batch_result(self):
+        """The lanes' metrics so far as a :class:`pamtune.plants.PlantBatchResult` (the metrics,
+        derived metrics such as ``overshoot_pct`` and ``rise_time``, and objectives of
+        :func:`pamtune.plants.simulate_batch`), over the time run (the first lane's clock)."""
+        from ..plants import PlantBatchResult
+        from ..plants.protocol import HARNESS_LANE, ident
 
-__all__ = ["Stepper", "StepperState", "compile_stepper", "TAIL_SIGNALS", "REPLAY_BOUNDS"]
+        m = self.metrics()
+        data = np.stack([np.asarray(m[f], dtype=float) for f in H.OUT_FIELDS], axis=1)
+        sp = self.W[self._c.rows["p:" + ident(HARNESS_LANE["sp"])], :self.n].copy()
+        return PlantBatchResult(self.params, dict(self._inputs), data, float(self.row("t")[0]), sp, None,
+                                signal_names=list(self.signals), plant=self.plant)
+
+
+#: Plants whose commands below 0 act as 0 (a regulator command): their acting range starts at 0.
+NONNEGATIVE = {"regulator-muscle", "hysteretic-muscle"}
+
+
+def acting_bounds(stepper: Stepper) -> tuple[float, float]:
+    """The range of commands that act on ``stepper``'s plant: its bounds, from 0 for the plants of
+    :data:`NONNEGATIVE` (the regulator clips its command to ``[0, 1]``)."""
+    lo, hi = stepper.u_low, stepper.u_high
+    if stepper.plant.name in NONNEGATIVE:
+        lo = max(lo, 0.0)
+    return lo, hi
+
+
+__all__ = ["Stepper", "StepperState", "compile_stepper", "acting_bounds", "TAIL_SIGNALS", "REPLAY_BOUNDS"]
