@@ -256,17 +256,18 @@ def synthetic(starts: int) -> dict:
         v = validate_rig(f.rig, rec, part="cycle:2,4")
         out[label] = {"fit_nrmse": f.signals["position"]["nrmse"], "validation_nrmse": v["signals"]["position"]["nrmse"],
                       "loop_3bar_m": {c: v["loops"][c]["3bar"] for c in v["loops"]}}
-    # rig B: the vent of a rig whose exhaust is half as conductive as the rig file assumes
+    # rig B: the vent of a rig whose exhaust passes half the flow the rig file assumes
     rb = load_rig(RIG_B)
     recb = read_recording(AARL, rb.recording)
     tb = rb.with_values({"load.force_n": 8.0, "load.stiffness_n_per_m": 900.0, "valves.supply_pressure_pa": 3.1e5,
                          "valves.fill_conductance_m3_per_s_pa": 2.5e-10, "valves.critical_pressure_ratio": 0.3,
-                         "valves.dead_time_s": 0.06, "valves.exhaust_conductance_ratio": 0.5})
+                         "valves.dead_time_s": 0.06,
+                         "valves.exhaust_max_flow_kg_per_s": 0.5 * rb.get("valves.exhaust_max_flow_kg_per_s")})
     sim = replay(tb, recb).signals
     recb.signals["pressure"], recb.signals["position"] = sim["pressure"], sim["position"]
     f = fit_rig(rb, recb, part="phase:fill", n_starts=starts)
     v = validate_rig(f.rig, recb, part="phase:vent", reestimate=False)
-    out["valves: exhaust ratio 0.5 recorded, 1.0 assumed"] = {
+    out["valves: exhaust m_max half the rig file's recorded, the rig file's assumed"] = {
         "fill_nrmse": {k: x["nrmse"] for k, x in f.signals.items()},
         "vent_nrmse": {k: x["nrmse"] for k, x in v["signals"].items()}}
     return out
