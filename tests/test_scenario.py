@@ -183,19 +183,26 @@ def test_prescribed_pressure_tondu_lopez_matches_solve_ivp():
 
 
 def test_compiled_force_models_equal_the_static_models():
-    from pamtune.models.force_models import get_model
-    from pamtune.plants.prescribed import elastic_force, tondu_lopez_force
+    """The one definition of each static model (pamtune.models.force_models), compiled by numba as
+    the harness compiles it, equals the model class's NumPy force."""
+    from numba import njit
+
+    from pamtune.models.force_models import (elastic_model_tension, get_model, klute_hannaford_tension,
+                                             tondu_lopez_tension)
 
     tl = get_model("tondu-lopez", rest_radius_m=0.006, rest_braid_angle_deg=23.0, rest_length_m=0.25, k0=1.1,
                    k_a=0.4, k_p_pa=2e5)
     el = get_model("elastic", thread_length_m=0.266, turns=2.9, rest_length_m=0.25, beta_per_pa=1e-7,
                    bladder_force_n=30.0, bladder_length_m=0.004, bladder_stiffness_n_per_m=500.0)
+    kh = get_model("klute-hannaford", thread_length_m=0.266, turns=2.9, rest_length_m=0.25, wall_thickness_m=1e-3,
+                   c10_pa=3e5, c01_pa=2e4)
+    c_tl = njit(lambda p, l: tondu_lopez_tension(p, l, 0.25, 0.006, 23.0, 1.1, 0.4, 2e5))
+    c_el = njit(lambda p, l: elastic_model_tension(p, l, 0.266, 2.9, 0.25, 1e-7, 30.0, 0.004, 500.0))
+    c_kh = njit(lambda p, l: klute_hannaford_tension(p, l, 0.266, 2.9, 0.25, 1e-3, 3e5, 2e4))
     for pp in (0.5e5, 2e5, 5e5):
-        for l in (0.2, 0.23, 0.249):
-            assert tondu_lopez_force(pp, l, 0.25, 0.006, 23.0, 1.1, 0.4, 2e5) == pytest.approx(
-                float(tl.force(pp, l, clamp=False)), rel=1e-12)
-            assert elastic_force(pp, l, 0.266, 2.9, 0.25, 1e-7, 30.0, 0.004, 500.0) == pytest.approx(
-                float(el.force(pp, l, clamp=False)), rel=1e-12)
+        for l in (0.2, 0.23, 0.249, 0.255):
+            for comp, model in ((c_tl, tl), (c_el, el), (c_kh, kh)):
+                assert comp(pp, l) == pytest.approx(float(model.force(pp, l, clamp=False)), rel=1e-12, abs=1e-9)
 
 
 def test_prescribed_batch_equals_one_by_one():
@@ -210,15 +217,17 @@ def test_prescribed_batch_equals_one_by_one():
         np.testing.assert_array_equal(b.data[i], one.data[0])
 
 
-@pytest.mark.parametrize("model", ["tondu-lopez", "elastic"])
+@pytest.mark.parametrize("model", ["tondu-lopez", "elastic", "klute-hannaford"])
 def test_prescribed_batch_equals_one_by_one_for_every_force_field(model):
     from pamtune.plants.prescribed import PLANT
 
     scn = Scenario.replay_input(TAB)
-    extra = {"tondu-lopez": {"force.k_a": 0.5}, "elastic": {"force.bladder_force_n": 20.0}}[model]
+    extra = {"tondu-lopez": {"force.k_a": 0.5}, "elastic": {"force.bladder_force_n": 20.0},
+             "klute-hannaford": {}}[model]
     base = pl.load("prescribed-dmsp10", {"muscle.force_model": model, **extra})   # every field acts
     mine = {"tondu-lopez": ("rest_radius_m", "rest_braid_angle_deg", "k0", "k_a", "k_p_pa"),
-            "elastic": ("beta_per_pa", "bladder_force_n", "bladder_length_m", "bladder_stiffness_n_per_m")}[model]
+            "elastic": ("beta_per_pa", "bladder_force_n", "bladder_length_m", "bladder_stiffness_n_per_m"),
+            "klute-hannaford": ("wall_thickness_m", "c10_pa", "c01_pa")}[model]
     for f in PLANT.lane_fields:
         if f.section != "force" or f.name not in mine:
             continue
@@ -287,6 +296,51 @@ def test_prescribed_pressure_elastic_matches_solve_ivp():
                   rest_length_m=p["muscle.rest_length_m"], beta_per_pa=2e-7, bladder_force_n=20.0,
                   bladder_length_m=0.004, bladder_stiffness_n_per_m=300.0)
     _compare("prescribed-dmsp10", lambda pp, l: float(m.force(pp, l, clamp=False)), over)
+
+
+def test_prescribed_pressure_klute_hannaford_matches_solve_ivp():
+    """A Klute-Hannaford muscle (Mooney-Rivlin bladder, compiled from pamtune.models.force_models)
+    in the dynamic plant against LSODA on the NumPy model."""
+    from pamtune.models.force_models import get_model
+
+    over = {"muscle.force_model": "klute-hannaford", "force.wall_thickness_m": 1.0e-3, "force.c10_pa": 3e5,
+            "force.c01_pa": 2e4}
+    p = pl.load("prescribed-dmsp10", over)
+    m = get_model("klute-hannaford", thread_length_m=p["muscle.thread_length_m"], turns=p["muscle.turns"],
+                  rest_length_m=p["muscle.rest_length_m"], wall_thickness_m=1e-3, c10_pa=3e5, c01_pa=2e4)
+    assert float(m.elastic_tension(0.22)) < -50.0   # the bladder term matters at this contraction
+    _compare("prescribed-dmsp10", lambda pp, l: float(m.force(pp, l, clamp=False)), over)
+
+
+def test_klute_hannaford_bladder_term_is_the_derivative_of_its_energy():
+    """dE/dl of the compiled Mooney-Rivlin term against a finite difference of the wall energy
+    E(l) = int W 2 pi R l0 dR integrated by scipy.quad (independent of the 6-point quadrature and of
+    the analytic derivative)."""
+    from scipy.integrate import quad
+
+    from pamtune.models.force_models import mooney_rivlin_dedl
+    from pamtune.models.geometry import diameter
+
+    l0, L, n, t0, c10, c01 = 0.25, 0.266, 2.9, 1e-3, 3e5, 2e4
+    Ro = 0.5 * float(diameter(l0, L, n))
+    Ri = Ro - t0
+
+    def energy(l):
+        ro2 = (L * L - l * l) / (4 * np.pi ** 2 * n * n)
+        lam1 = l / l0
+
+        def w(R):
+            lam2 = np.sqrt(ro2 - (Ro * Ro - R * R) * l0 / l) / R
+            lam3 = 1.0 / (lam1 * lam2)
+            i1 = lam1 ** 2 + lam2 ** 2 + lam3 ** 2
+            i2 = (lam1 * lam2) ** 2 + (lam2 * lam3) ** 2 + (lam3 * lam1) ** 2
+            return (c10 * (i1 - 3) + c01 * (i2 - 3)) * 2 * np.pi * R * l0
+        return quad(w, Ri, Ro, epsabs=0, epsrel=1e-13)[0]
+
+    for l in (0.2, 0.22, 0.24, 0.252):
+        h = 1e-6
+        fd = (energy(l + h) - energy(l - h)) / (2 * h)
+        assert float(mooney_rivlin_dedl(l, l0, L, n, t0, c10, c01)) == pytest.approx(fd, rel=1e-6)
 
 
 def test_scenario_initial_state_is_an_equilibrium():

@@ -36,6 +36,11 @@ Models
 
 All models clamp the tension at zero by default (a braided sleeve cannot push);
 ``force(..., clamp=False)`` returns the raw model value.
+
+Each model's equation is one ``@physics`` function (:func:`tondu_lopez_tension`,
+:func:`klute_hannaford_tension`, :func:`elastic_model_tension`; Gaylord is
+:func:`pamtune.models.muscle.pressure_tension`): the model classes call it on NumPy arrays and the
+compiled simulator (``prescribed-pressure``'s ``muscle.force_model``) compiles the same function.
 """
 from __future__ import annotations
 
@@ -47,13 +52,113 @@ from typing import Any, ClassVar, Iterable, Mapping
 import numpy as np
 
 from ..errors import ConfigError
+from ._jit import physics
 from .geometry import PI, diameter, zero_force_length
 from .muscle import pressure_tension
 
 __all__ = [
     "Param", "StaticForceModel", "GaylordModel", "TonduLopezModel", "KluteHannafordModel",
     "ElasticModel", "get_model", "available_models", "register_model",
+    "tondu_lopez_tension", "klute_hannaford_tension", "elastic_model_tension",
+    "mooney_rivlin_tube_energy_derivative",
 ]
+
+
+# --------------------------------------------------------------------------------------------- equations
+# One definition of each model's tension (unclamped) [N]; scalars in compiled kernels, broadcasting
+# NumPy arrays in Python.
+
+@physics
+def tondu_lopez_tension(p, l, l0, r0, alpha0_deg, k0, k_a, k_p):
+    """Tondu-Lopez tension [N], unclamped: ``pi r0^2 p [a (1 - k(p) eps)^2 - b]`` with
+    ``a = 3/tan^2 alpha0``, ``b = 1/sin^2 alpha0``, ``eps = (l0 - l)/l0``,
+    ``k(p) = k0 + k_a exp(-p / k_p)``.
+
+    Parameters
+    ----------
+    p : float or ndarray
+        Gauge pressure [Pa].
+    l : float or ndarray
+        Muscle length [m].
+    l0, r0 : float or ndarray
+        Rest length [m], rest radius [m].
+    alpha0_deg : float or ndarray
+        Rest braid angle [deg].
+    k0, k_a : float or ndarray
+        End-effect correction at high pressure, extra correction at low pressure [-].
+    k_p : float or ndarray
+        Pressure scale of the correction's decay [Pa].
+    """
+    a0 = alpha0_deg * (np.pi / 180.0)
+    ta = np.tan(a0)
+    sa = np.sin(a0)
+    a = 3.0 / (ta * ta)
+    b = 1.0 / (sa * sa)
+    k = k0 + k_a * np.exp(-p / k_p)
+    w = 1.0 - k * ((l0 - l) / l0)
+    return np.pi * r0 * r0 * p * (a * w * w - b)
+
+
+@physics
+def elastic_model_tension(p, l, L, n, l0, beta, fs, delta, ks):
+    """pamtune's elastic model's tension [N], unclamped:
+    ``pressure_tension(p, l, L, n) (1 - beta p) - F_s tanh((l0 - l)/delta) - k_s (l0 - l)``.
+
+    Parameters
+    ----------
+    p, l : float or ndarray
+        Gauge pressure [Pa], muscle length [m].
+    L, n, l0 : float or ndarray
+        Thread length [m], turns [-], rest length [m].
+    beta : float or ndarray
+        Pressure correction of the effective area [1/Pa].
+    fs, delta, ks : float or ndarray
+        Saturating bladder resistance [N], the contraction over which it builds up [m], residual
+        linear stiffness [N/m].
+    """
+    dl = l0 - l
+    return pressure_tension(p, l, L, n) * (1.0 - beta * p) - fs * np.tanh(dl / delta) - ks * dl
+
+
+# Gauss-Legendre nodes on [0, 1] for the integral over the bladder wall (compile-time constants in
+# the kernels).
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
+_GL_X = 0.5 * (_GL_X + 1.0)
+_GL_W = 0.5 * _GL_W
+
+
+@physics
+def mooney_rivlin_dedl(l, l0, L, n, t0, c10, c01):
+    """dE/dl [N] of the Mooney-Rivlin bladder (:func:`mooney_rivlin_tube_energy_derivative`),
+    for scalars (compiled) or broadcasting arrays (NumPy; the shape of the broadcast inputs)."""
+    Ro = 0.5 * diameter(l0, L, n)
+    Ri = np.maximum(Ro - t0, 1e-9)
+    ro2 = (L * L - l * l) / (4.0 * PI * PI * n * n)
+    dro2 = -l / (2.0 * PI * PI * n * n)
+    lam1 = l / l0
+    out = 0.0 * l
+    for j in range(6):
+        R = Ri + _GL_X[j] * (Ro - Ri)
+        r2 = np.maximum(ro2 - (Ro * Ro - R * R) * l0 / l, 1e-18)
+        dr2 = dro2 + (Ro * Ro - R * R) * l0 / (l * l)
+        lam2 = np.sqrt(r2) / R
+        dlam2 = dr2 / (2.0 * np.sqrt(r2) * R)
+        i1_1 = 2 * lam1 - 2 / (lam1 ** 3 * lam2 ** 2)
+        i1_2 = 2 * lam2 - 2 / (lam1 ** 2 * lam2 ** 3)
+        i2_1 = -2 / lam1 ** 3 + 2 * lam1 * lam2 ** 2
+        i2_2 = -2 / lam2 ** 3 + 2 * lam1 ** 2 * lam2
+        dW = (c10 * i1_1 + c01 * i2_1) / l0 + (c10 * i1_2 + c01 * i2_2) * dlam2
+        out = out + _GL_W[j] * (Ro - Ri) * dW * 2.0 * PI * R * l0
+    return out
+
+
+@physics
+def klute_hannaford_tension(p, l, L, n, l0, t0, c10, c01):
+    """Klute-Hannaford tension [N], unclamped: the ideal cylinder
+    (:func:`pamtune.models.muscle.pressure_tension`) plus the Mooney-Rivlin bladder's ``dE/dl``
+    (:func:`mooney_rivlin_dedl`; stress free at ``l0``, wall ``t0`` [m], constants ``c10``,
+    ``c01`` [Pa])."""
+    return pressure_tension(p, l, L, n) + mooney_rivlin_dedl(l, l0, L, n, t0, c10, c01)
 
 
 @dataclass(frozen=True)
@@ -299,11 +404,8 @@ class TonduLopezModel(StaticForceModel):
 
     def raw_force(self, p_gauge: np.ndarray, l: np.ndarray) -> np.ndarray:
         v = self._values
-        a0 = math.radians(v["rest_braid_angle_deg"])
-        a = 3.0 / math.tan(a0) ** 2
-        b = 1.0 / math.sin(a0) ** 2
-        eps = (v["rest_length_m"] - l) / v["rest_length_m"]
-        return PI * v["rest_radius_m"] ** 2 * p_gauge * (a * (1.0 - self.k(p_gauge) * eps) ** 2 - b)
+        return tondu_lopez_tension(p_gauge, l, v["rest_length_m"], v["rest_radius_m"], v["rest_braid_angle_deg"],
+                                   v["k0"], v["k_a"], v["k_p_pa"])
 
     def muscle_fragment(self) -> dict[str, float] | None:
         v = self._values
@@ -311,12 +413,6 @@ class TonduLopezModel(StaticForceModel):
         L = v["rest_length_m"] / math.cos(a0)
         n = L * math.sin(a0) / (2 * PI * v["rest_radius_m"])
         return {"rest_length_m": v["rest_length_m"], "thread_length_m": L, "turns": n}
-
-
-# Gauss-Legendre nodes on [0, 1] for the integral over the bladder wall.
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
-_GL_X = 0.5 * (_GL_X + 1.0)
-_GL_W = 0.5 * _GL_W
 
 
 def mooney_rivlin_tube_energy_derivative(l: np.ndarray, l0: float, L: float, n: float,
@@ -349,24 +445,7 @@ def mooney_rivlin_tube_energy_derivative(l: np.ndarray, l0: float, L: float, n: 
         ``dE/dl`` [N]: negative below ``l0`` (the bladder resists contraction), positive above.
     """
     l = np.asarray(l, dtype=float)
-    Ro = 0.5 * np.asarray(diameter(l0, L, n), dtype=float)
-    Ri = np.maximum(Ro - t0, 1e-9)
-    ro2 = (L * L - l * l) / (4.0 * PI * PI * n * n)
-    dro2 = -l / (2.0 * PI * PI * n * n)
-    lam1 = l / l0
-    out = 0.0
-    for x, w in zip(_GL_X, _GL_W):
-        R = Ri + x * (Ro - Ri)
-        r2 = np.maximum(ro2 - (Ro * Ro - R * R) * l0 / l, 1e-18)
-        dr2 = dro2 + (Ro * Ro - R * R) * l0 / (l * l)
-        lam2 = np.sqrt(r2) / R
-        dlam2 = dr2 / (2.0 * np.sqrt(r2) * R)
-        i1_1 = 2 * lam1 - 2 / (lam1 ** 3 * lam2 ** 2)
-        i1_2 = 2 * lam2 - 2 / (lam1 ** 2 * lam2 ** 3)
-        i2_1 = -2 / lam1 ** 3 + 2 * lam1 * lam2 ** 2
-        i2_2 = -2 / lam2 ** 3 + 2 * lam1 ** 2 * lam2
-        dW = (c10 * i1_1 + c01 * i2_1) / l0 + (c10 * i1_2 + c01 * i2_2) * dlam2
-        out = out + w * (Ro - Ri) * dW * 2.0 * PI * R * l0
+    out = mooney_rivlin_dedl(l, l0, L, n, t0, c10, c01)
     return np.asarray(out, dtype=float) * np.ones(np.shape(l))
 
 
@@ -405,7 +484,8 @@ class KluteHannafordModel(StaticForceModel):
 
     def raw_force(self, p_gauge: np.ndarray, l: np.ndarray) -> np.ndarray:
         v = self._values
-        return pressure_tension(p_gauge, l, v["thread_length_m"], v["turns"]) + self.elastic_tension(l)
+        return klute_hannaford_tension(p_gauge, l, v["thread_length_m"], v["turns"], v["rest_length_m"],
+                                       v["wall_thickness_m"], v["c10_pa"], v["c01_pa"])
 
 
 @register_model
@@ -446,8 +526,9 @@ class ElasticModel(StaticForceModel):
 
     def raw_force(self, p_gauge: np.ndarray, l: np.ndarray) -> np.ndarray:
         v = self._values
-        t = pressure_tension(p_gauge, l, v["thread_length_m"], v["turns"])
-        return t * (1.0 - v["beta_per_pa"] * p_gauge) + self.elastic_tension(l)
+        return elastic_model_tension(p_gauge, l, v["thread_length_m"], v["turns"], v["rest_length_m"],
+                                     v["beta_per_pa"], v["bladder_force_n"], v["bladder_length_m"],
+                                     v["bladder_stiffness_n_per_m"])
 
 
 def ideal_zero_force_length(model: StaticForceModel) -> float | None:
