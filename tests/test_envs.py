@@ -75,3 +75,14 @@ def test_vector_env_is_reproducible_draws_the_robust_set_and_autoresets():
     obs, r, term, trunc, info = venv.step(np.zeros((6, 1), dtype=np.float32))
     assert np.all(r == 0.0) and not np.any(trunc)
     np.testing.assert_allclose(venv.stepper.row("t"), 0.0)
+
+
+def test_same_step_autoreset_hands_back_the_final_observation():
+    venv = E.make_vec("regulator-dmsp10", num_envs=3, episode_s=0.005, autoreset_mode="same_step")
+    venv.reset(seed=0)
+    for k in range(5):
+        obs, r, term, trunc, info = venv.step(np.full((3, 1), 0.5, dtype=np.float32))
+    assert np.all(trunc) and np.all(info["_final_obs"])
+    assert info["final_obs"][0].shape == (6,) and np.all(r < 0)
+    np.testing.assert_allclose(venv.stepper.row("t"), 0.0)        # already the next episode
+    np.testing.assert_allclose(obs[:, 1], obs[:, 0] * venv.control_period_s, rtol=1e-6)   # its first integral

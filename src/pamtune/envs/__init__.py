@@ -225,15 +225,25 @@ def _vec_class():
     from gymnasium.vector.utils import batch_space
 
     class PlantVecEnv(VectorEnv):
-        """``num_envs`` episodes of one plant as the lanes of one stepper (:mod:`pamtune.envs`);
-        autoreset: gymnasium's default ``NEXT_STEP`` (the step after an episode ends returns the
-        new episode's first observation, reward 0)."""
+        """``num_envs`` episodes of one plant as the lanes of one stepper (:mod:`pamtune.envs`).
+
+        ``autoreset_mode``: ``"next_step"`` (gymnasium's default: the step after an episode ends
+        returns the new episode's first observation, reward 0) or ``"same_step"`` (the ending
+        step returns the new episode's first observation; the last one is in
+        ``info["final_obs"]``, masked by ``info["_final_obs"]``: what Stable-Baselines3 expects).
+        """
 
         metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-        def __init__(self, params: Any = "thesis-table1", num_envs: int = 8, **opts: Any) -> None:
+        def __init__(self, params: Any = "thesis-table1", num_envs: int = 8, autoreset_mode: str = "next_step",
+                     **opts: Any) -> None:
             if int(num_envs) < 1:
                 raise ConfigError("num_envs", num_envs, "an integer >= 1")
+            modes = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP}
+            if autoreset_mode not in modes:
+                raise ConfigError("autoreset_mode", autoreset_mode, "next_step or same_step")
+            self.metadata = {**self.metadata, "autoreset_mode": modes[autoreset_mode]}
+            self._same_step = autoreset_mode == "same_step"
             self.num_envs = int(num_envs)
             self._lanes = _Lanes(params, self.num_envs, **opts)
             self.single_observation_space, self.single_action_space = _spaces(self._lanes)
@@ -254,6 +264,17 @@ def _vec_class():
 
         def step(self, actions):
             obs, r, term, trunc, info = self._lanes.step(np.asarray(actions, dtype=float).reshape(self.num_envs))
+            if self._same_step:
+                done = term | trunc
+                ar = np.flatnonzero(done)
+                if ar.size:
+                    final = np.empty(self.num_envs, dtype=object)
+                    for i in ar:
+                        final[i] = obs[i].copy()
+                    info = {**info, "final_obs": final, "_final_obs": done.copy()}
+                    self._lanes.reset(ar, self.np_random)
+                    obs[ar] = self._lanes.obs[ar]
+                return obs, r, term, trunc, info
             ar = np.flatnonzero(self._autoreset)
             if ar.size:
                 self._lanes.reset(ar, self.np_random)
