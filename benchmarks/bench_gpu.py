@@ -11,6 +11,7 @@ Usage::
 
     .venv/bin/python benchmarks/bench_gpu.py [--sizes 10000,100000,1000000] [--duration 5] [--json]
     NUMBA_ENABLE_CUDASIM=1 .venv/bin/python benchmarks/bench_gpu.py --simulator
+    .venv/bin/python benchmarks/bench_gpu.py --ptx 9.0     # no GPU: compile the kernels to PTX only
 """
 from __future__ import annotations
 
@@ -39,14 +40,71 @@ def _max_rel(a, b) -> float:
     return float(np.max(np.abs(x[fin] - y[fin]) / np.maximum(np.abs(x[fin]), 1e-12)))
 
 
+def ptx_report(cc: tuple[int, int], as_json: bool) -> int:
+    """Compile each shipped set's GPU kernel to PTX (numba-cuda, no driver needed) and count what
+    stays in local memory (``ld.local``/``st.local``) and the double divisions per kernel."""
+    import re
+
+    from numba import cuda
+    from numba import types as T
+
+    import numba.cuda.dispatcher as disp
+    import pamtune.plants as pl
+    from pamtune.sim import gpu
+
+    class _Device:   # device functions ask the current device for its compute capability: there is none
+        compute_capability = cc
+
+    disp.get_current_device = lambda: _Device()
+    gpu.check_available = lambda: None
+    rows = []
+    done = set()
+    for name in pl.available_sets():
+        p = pl.load(name)
+        plant = pl.plant_of(p)
+        scn = None
+        if any("replay" in a for a in plant.function_args().values()):
+            from pamtune.sim.scenario import Scenario
+            scn = Scenario.replay_input([[0.0, 0.0], [1.0, 0.0]])
+        c = gpu.compile_plant(plant, method=p["simulation.method"], switches={k: p[k] for k in plant.switches},
+                              progress=False, scenario=None if scn is None else scn.kind)
+        if c.path in done:
+            continue
+        done.add(c.path)
+        f64 = T.float64
+        sig = [f64[:, ::1], T.int64[::1], f64, T.uint64[::1], f64[:, ::1], f64[:, :, ::1], f64[:, ::1], f64[:, ::1]]
+        if scn is not None:
+            sig += [f64[::1]] * 5
+        t0 = time.perf_counter()
+        ptx, _ = cuda.compile_ptx(c.fn.py_func, tuple(sig), cc=cc)
+        rows.append({"set": name, "plant": plant.name, "ptx_kib": len(ptx) / 1024, "compile_s": time.perf_counter() - t0,
+                     "ld_local": ptx.count("ld.local"), "st_local": ptx.count("st.local"),
+                     "div_f64": len(re.findall(r"div\.rn\.f64", ptx))})
+    if as_json:
+        print(json.dumps({"cc": cc, "kernels": rows}))
+        return 0
+    print(f"GPU kernels compiled to PTX for compute capability {cc[0]}.{cc[1]} (no GPU used)")
+    print("| set | plant | PTX KiB | compile s | ld.local | st.local | div.rn.f64 |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['set']} | {r['plant']} | {r['ptx_kib']:.0f} | {r['compile_s']:.1f} | {r['ld_local']} | "
+              f"{r['st_local']} | {r['div_f64']} |")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", default="10000,100000,1000000", help="batch sizes, comma-separated")
     ap.add_argument("--duration", type=float, default=5.0, help="simulated seconds per instance")
     ap.add_argument("--cpu-max", type=int, default=100000, help="largest batch also timed on the CPU harness")
     ap.add_argument("--simulator", action="store_true", help="run a tiny batch on numba's CUDA simulator")
+    ap.add_argument("--ptx", metavar="CC", default=None,
+                    help="no GPU needed: compile every shipped set's kernel to PTX for compute capability CC "
+                         "(e.g. 9.0; needs pamtune[gpu]: numba-cuda and the CUDA toolkit's NVVM) and report its size")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
+    if args.ptx:
+        return ptx_report(tuple(int(x) for x in args.ptx.split(".")), args.json)
 
     import pamtune
     from pamtune.errors import ConfigError

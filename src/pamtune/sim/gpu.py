@@ -82,6 +82,55 @@ def wants_cuda(backend: str | None) -> bool:
     return name == "cuda"
 
 
+_UFUNCS_DONE = False
+
+
+def _register_scalar_ufuncs() -> None:
+    """Scalar versions of the NumPy functions :mod:`pamtune.models` uses (``np.abs``, ``np.exp``,
+    ``np.sqrt``, ``np.sign``, ``np.power``: the physics is written so that it also runs on arrays in
+    Python) for numba's CUDA target, whose ufunc table lacks them. Each is the ``math`` function or
+    the operator of the same IEEE result; ``np.sign`` keeps 0 and NaN as they are."""
+    global _UFUNCS_DONE
+    if _UFUNCS_DONE:
+        return
+    import math
+
+    from numba import types
+    from numba.core.extending import overload
+
+    num = (types.Float, types.Integer)
+
+    def unary(ufunc, impl):
+        def typer(x):
+            if isinstance(x, num):
+                return impl
+        overload(ufunc, target="cuda")(typer)
+
+    def _abs(x):
+        return abs(x)
+
+    def _exp(x):
+        return math.exp(x)
+
+    def _sqrt(x):
+        return math.sqrt(x)
+
+    def _sign(x):
+        return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else x)
+
+    def _power(x, y):
+        return x ** y
+
+    for uf, impl in ((np.abs, _abs), (np.exp, _exp), (np.sqrt, _sqrt), (np.sign, _sign)):
+        unary(uf, impl)
+
+    def power_typer(x, y):
+        if isinstance(x, num) and isinstance(y, num):
+            return _power
+    overload(np.power, target="cuda")(power_typer)
+    _UFUNCS_DONE = True
+
+
 # ---------------------------------------------------------------------------------------------------
 # the kernel's source: the harness's block function for a block of one lane, with its allocations
 # replaced (each replacement must match exactly once: a changed harness fails loudly here)
@@ -176,7 +225,12 @@ def compile_plant(plant, *, method: str = "euler", switches: Mapping[str, str] |
         modname = f"_pamtune_cuda_{safe}_{digest}"
         spec = importlib.util.spec_from_file_location(modname, path)
         mod = importlib.util.module_from_spec(spec)
-        mod.__dict__.update(rhs=plant.rhs, actuate=plant.actuate, measure=plant.measure, valid=plant.valid,
+        fns = dict(rhs=plant.rhs, actuate=plant.actuate, measure=plant.measure, valid=plant.valid)
+        if not simulator_enabled():
+            # the plant's functions as CUDA device functions compiled from their Python source: numba-cuda
+            # mistypes the IR-inlined overloads the CPU harness uses ("mul(omitted(...), ...)")
+            fns = {k: None if f is None else cuda.jit(device=True)(getattr(f, "py_func", f)) for k, f in fns.items()}
+        mod.__dict__.update(**fns,
                             pid_update=pid_update, pid_update_r=pid_update_r,
                             derivative_filter_coefficient=derivative_filter_coefficient,
                             normal=register_jitable(H._normal), interp1=register_jitable(H._interp1))
@@ -185,6 +239,8 @@ def compile_plant(plant, *, method: str = "euler", switches: Mapping[str, str] |
         if progress and not simulator_enabled():
             print(f"pamtune: compiling the {plant.name} GPU kernel ({method}) at its first launch ...",
                   file=sys.stderr, flush=True)
+        if not simulator_enabled():
+            _register_scalar_ufuncs()
         # fastmath off: CUDA's fast math flushes denormals and approximates division and square root
         fn = cuda.jit(fastmath=False, cache=not simulator_enabled())(mod.run)
         signals = H.BASE_SIGNALS + list(plant.states) + list(plant.memory) + list(plant.outputs)
