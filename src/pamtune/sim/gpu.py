@@ -63,6 +63,10 @@ def check_available() -> None:
         ok = bool(cuda.is_available())
     except Exception:  # pragma: no cover - driver errors are reported below
         ok = False
+    if ok and getattr(cuda, "implementation", "") == "Built-in":
+        # numba's deprecated built-in CUDA target cannot compile min/max (checked with numba 0.68)
+        raise ConfigError("backend", "cuda", "NVIDIA's numba-cuda package (numba's built-in CUDA target is deprecated "
+                          "and does not compile the harness): pip install 'pamtune[gpu]'")
     if not ok:
         raise ConfigError("backend", "cuda",
                           "an NVIDIA GPU with its driver and numba's CUDA target (pip install 'pamtune[gpu]'); "
