@@ -116,3 +116,38 @@ def test_settling_readings_against_closed_forms():
     assert math.isnan(settling_time_reading(t, np.zeros_like(t), "rate", N, band))
     with pytest.raises(ValueError, match="rule"):
         settling_time_reading(t, y, "two-percent")
+
+
+def test_second_stage_fit_keeps_what_the_first_said(tmp_path):
+    """A fit started from a fitted rig (rig B: exhaust on the vent after the fill valve on the fill)
+    recovers its own parameter and keeps the earlier fit's uncertainty, verdicts and problems for
+    the parameters it did not re-estimate (so that `tune` and `validate` do not forget them)."""
+    from pamtune.rigs.fit import fit_rig
+
+    ex = {"exhaust_law": "empirical", "exhaust_max_flow_kg_per_s": 2.5e-4, "exhaust_flow_exponent": 1.0,
+          "exhaust_reference_pa": 3e5, "exhaust_back_pressure_pa": 1e5}
+    rig, rec = _rig(ex, _vent_csv(tmp_path / "v.csv", 3.0e5, 0.1, n=61))
+    rec.signals["pressure"] = replay(rig, rec).signals["pressure"]          # the truth: m_max 2.5e-4
+    start = rig.with_values({"valves.exhaust_max_flow_kg_per_s": 4e-4})
+    start.unknowns = {"valves.exhaust_max_flow_kg_per_s": (1e-6, 1e-2), "valves.supply_pressure_pa": (1e5, 8e5),
+                      "valves.fill_conductance_m3_per_s_pa": (1e-11, 1e-7)}
+    start.fitted = {"recording": "r", "part": "phase:fill",
+                    "estimates": {"valves.supply_pressure_pa": 4e5, "valves.exhaust_max_flow_kg_per_s": 4e-4,
+                                  "valves.fill_conductance_m3_per_s_pa": 2e-10},
+                    "stderr": {"valves.supply_pressure_pa": 2e3, "valves.exhaust_max_flow_kg_per_s": math.inf,
+                               "valves.fill_conductance_m3_per_s_pa": 3e-10},
+                    "verdicts": {"valves.supply_pressure_pa": "identified",
+                                 "valves.exhaust_max_flow_kg_per_s": "not identifiable from this recording (no effect)",
+                                 "valves.fill_conductance_m3_per_s_pa": "not identifiable from this recording"},
+                    "correlations": {}, "trusted": False,
+                    "problems": ["valves.exhaust_max_flow_kg_per_s is not identifiable from this recording: 0.0004 +- inf",
+                                 "valves.fill_conductance_m3_per_s_pa is not identifiable from this recording: 2e-10 +- 3e-10"]}
+    f = fit_rig(start, rec, part="phase:vent", names=["valves.exhaust_max_flow_kg_per_s"], n_starts=1)
+    assert f.estimates["valves.exhaust_max_flow_kg_per_s"] == pytest.approx(2.5e-4, rel=1e-3)
+    t = f.rig.fitted
+    assert t["stderr"]["valves.supply_pressure_pa"] == 2e3                     # kept from the first stage
+    assert math.isfinite(t["stderr"]["valves.exhaust_max_flow_kg_per_s"])     # re-estimated: its own
+    assert t["problems"] == ["earlier fit (phase:fill): valves.fill_conductance_m3_per_s_pa is not identifiable "
+                             "from this recording: 2e-10 +- 3e-10"]
+    assert t["trusted"] is False and f.to_dict()["trusted"] is False
+    assert [s["part"] for s in t["stages"]] == ["phase:fill", "phase:vent"]

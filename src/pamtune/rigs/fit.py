@@ -111,6 +111,7 @@ class RigFit:
     n_simulations: int
     wall_s: float
     notes: list[str] = field(default_factory=list)
+    earlier: dict[str, Any] = field(default_factory=dict)
 
     @property
     def identifiable(self) -> bool:
@@ -129,7 +130,7 @@ class RigFit:
             "n_residuals": self.n_residuals, "n_simulations": self.n_simulations, "wall_s": self.wall_s,
             "notes": self.notes,
             "known": {k: self.rig.get(k) for k in _known_names(self.rig)},
-            "problems": self.problems(), "trusted": not self.problems(),
+            "problems": self.fitted_table()["problems"], "trusted": self.fitted_table()["trusted"],
         }
 
     def problems(self, max_nrmse: float = 0.10) -> list[str]:
@@ -149,13 +150,34 @@ class RigFit:
         return out
 
     def fitted_table(self) -> dict[str, Any]:
-        """The ``[fitted]`` table of the fitted rig (also set as ``self.rig.fitted``)."""
-        return {"recording": self.recording, "part": self.part, "estimates": self.estimates,
-                "stderr": self.stderr, "verdicts": self.verdicts,
+        """The ``[fitted]`` table of the fitted rig (also set as ``self.rig.fitted``).
+
+        A fit that started from a fitted rig (``--config FITTED.toml``, e.g. rig B's exhaust on the
+        vent after its fill valve on the fill) keeps what the earlier fit said about the parameters
+        it did not re-estimate: their standard errors, correlations among them (none with this
+        fit's: a block-diagonal covariance) and verdicts, and the earlier problems, prefixed with
+        the part they came from; ``trusted`` covers both. ``stages`` lists each fit's recording,
+        part and parameters.
+        """
+        prev = self.earlier or {}
+        keep = [k for k in prev.get("estimates", {}) if k not in self.estimates]
+        own = self.problems()
+        old = [p for p in (prev.get("problems") or []) if not any(p.startswith(k + " ") for k in self.estimates)]
+        tag = f"earlier fit ({prev.get('part', '?')})"
+        old = [p if p.startswith("earlier fit") else f"{tag}: {p}" for p in old]
+        stage = {"recording": self.recording, "part": self.part, "names": list(self.estimates)}
+        pick = (lambda key: {k: prev.get(key, {})[k] for k in keep if k in prev.get(key, {})})
+        corr_prev = {k: {kk: vv for kk, vv in (prev.get("correlations", {}).get(k) or {}).items() if kk in keep}
+                     for k in keep}
+        return {"recording": self.recording, "part": self.part,
+                "estimates": {**pick("estimates"), **self.estimates},
+                "stderr": {**pick("stderr"), **self.stderr}, "verdicts": {**pick("verdicts"), **self.verdicts},
                 "signals": {k: {kk: vv for kk, vv in v.items() if isinstance(vv, (int, float, str))}
                             for k, v in self.signals.items()},
-                "correlations": {k: v for k, v in self.correlations.items()}, "notes": self.notes,
-                "trusted": not self.problems(), "problems": self.problems()}
+                "correlations": {**corr_prev, **{k: v for k, v in self.correlations.items()}}, "notes": self.notes,
+                "trusted": not (own or old), "problems": own + old,
+                "stages": [*(prev.get("stages") or ([{"recording": prev.get("recording"), "part": prev.get("part"),
+                                                        "names": keep}] if keep else [])), stage]}
 
     def write_toml(self, path: str) -> str:
         """Write the fitted rig (estimates in place, a ``[fitted]`` table)."""
@@ -360,7 +382,8 @@ def fit_rig(rig: Rig, rec: Recording, part: str | None = None, names: Sequence[s
         stderr_iid={n_: float(v) for n_, v in zip(names, se_iid)},
         correlations={a: {b: float(corr[i, j]) for j, b in enumerate(names) if j != i} for i, a in enumerate(names)},
         verdicts=verdicts, weakest_combination=weakest, condition_number=cond, signals=errs,
-        n_residuals=int(N), n_simulations=prob.n_calls, wall_s=time.perf_counter() - t0, notes=notes)
+        n_residuals=int(N), n_simulations=prob.n_calls, wall_s=time.perf_counter() - t0, notes=notes,
+        earlier=dict(rig.fitted or {}))
     res.rig.fitted = res.fitted_table()
     return res
 
