@@ -35,6 +35,7 @@ def main(argv=None) -> int:
     ap.add_argument("--tune-budget", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", action="store_true", help="print one JSON document instead of the table")
+    ap.add_argument("--plot", metavar="DIR", help="write mpc_<set>.png (MPPI, largest K, and tuned PID) into DIR")
     a = ap.parse_args(argv)
     rows = []
     for name in a.sets:
@@ -49,13 +50,35 @@ def main(argv=None) -> int:
             rows.append({"set": name, "controller": label, "iae": float(m["iae"][0]),
                          "overshoot_pct": float(m["overshoot_pct"][0]), "t_settle": float(m["t_settle"][0]),
                          "gains": gains})
+        last = None
         for K in a.samples:
-            r = run_mpc(p, duration_s=a.duration, samples=K, seed=a.seed, **SETTINGS.get(name, {}))
+            r = last = run_mpc(p, duration_s=a.duration, samples=K, seed=a.seed, **SETTINGS.get(name, {}))
             m = r.metrics
             rows.append({"set": name, "controller": f"MPPI K={K}", "iae": m["iae"], "overshoot_pct": m["overshoot_pct"],
                          "t_settle": m["t_settle"], "valve_switches_per_s": m["valve_switches_per_s"],
                          "step_ms": r.step_ms, "step_ms_p95": r.step_ms_p95, "fits_30hz": r.fits_30hz,
                          "instance_steps_per_step": r.instance_steps_per_step, "settings": r.settings})
+        if a.plot and last is not None:
+            from pathlib import Path
+
+            import matplotlib.figure
+
+            rec = pl.simulate(p, duration_s=a.duration, record=10, **g)
+            fig = matplotlib.figure.Figure(figsize=(7, 5))
+            a1, a2 = fig.subplots(2, 1, sharex=True)
+            a1.plot(rec.signals["t"], rec.signals["y"], label=f"tuned PID (IAE {float(bt.cost[0]):.3g})")
+            a1.plot(last.t, last.y, label=f"MPPI K={last.settings['samples']} (IAE {last.metrics['iae']:.3g})")
+            a1.plot(last.t, last.setpoint, "k--", lw=0.8, label="set-point")
+            a1.set_ylabel(f"output [{pl.plant_of(p).unit}]")
+            a1.legend()
+            a1.set_title(name)
+            a2.plot(rec.signals["t"], rec.signals["u"], lw=0.6, label="PID u")
+            a2.step(last.t - last.control_period_s, last.u, where="post", label="MPPI u")
+            a2.set_ylabel("command u")
+            a2.set_xlabel("t [s]")
+            a2.legend()
+            Path(a.plot).mkdir(parents=True, exist_ok=True)
+            fig.savefig(Path(a.plot) / f"mpc_{name}.png", dpi=110)
     # PID valve switching from the stepper (the harness does not count it): the same loop, stepped
     from pamtune.sim.stepper import Stepper
     from pamtune.control.pid import pid_update_r, derivative_filter_coefficient

@@ -131,7 +131,7 @@ def main(argv=None):
                     policy_kwargs=dict(net_arch=[64, 64]), verbose=0)
     else:
         model = SAC("MlpPolicy", venv, learning_rate=3e-4, gamma=0.99, seed=a.seed, train_freq=1,
-                    gradient_steps=1, batch_size=256, policy_kwargs=dict(net_arch=[64, 64]), verbose=0)
+                    gradient_steps=-1, batch_size=256, policy_kwargs=dict(net_arch=[64, 64]), verbose=0)
     t0 = time.time()
     model.learn(total_timesteps=a.steps)
     train_s = time.time() - t0
