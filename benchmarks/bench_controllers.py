@@ -186,7 +186,12 @@ def run_set(name: str, budget: int, mpc_scenarios: int, mpc_kw: dict, seed: int)
             costs.append(r.metrics["iae"])
             os_.append(r.metrics["overshoot_pct"])
             ts_.append(r.metrics["t_settle"])
-            sw.append(r.metrics["valve_switches_per_s"])
+            if pl.plant_of(p).name == "pam-valves":
+                sw.append(r.metrics["valve_switches_per_s"])
+            else:   # the harness's reversal rule on MPC's commands (the stepper counts valves only)
+                from pamtune.sim.harness import REVERSAL_BAND, command_reversals
+                band = REVERSAL_BAND * float(p["controller.output_limit"])
+                sw.append(command_reversals(r.u, band) / (r.t[-1] if len(r.t) else 1.0))
             ms.append(r.step_ms)
             p95.append(r.step_ms_p95)
         c = np.array(costs)
@@ -194,7 +199,8 @@ def run_set(name: str, budget: int, mpc_scenarios: int, mpc_kw: dict, seed: int)
                       "t_settle_s": float(np.nanmean(ts_)), "switches_per_s": float(np.mean(sw)),
                       "us_per_step": 1e3 * float(np.median(ms)), "ms_per_step_p95": float(np.max(p95)),
                       "settings": r.settings, "wall_s": time.perf_counter() - t2,
-                      "note": "MPC switches are the stepper's valve_switches (0 for regulator plants)"}
+                      "note": "MPC switches: the stepper's valve_switches (pam-valves) or the harness's reversal "
+                              "rule on its commands (regulators)"}
         # the other controllers on the same first scenarios (a paired comparison)
         k = len(costs)
         for key, fn in (("pid", lambda: evp.simulate(Xg, subset(held, np.arange(k)))),

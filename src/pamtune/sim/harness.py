@@ -681,6 +681,22 @@ class _Gen:
         return [f"x:{s}" for s in p.states] + [f"m:{s}" for s in p.memory]
 
 
+def command_reversals(u: Any, band: float) -> int:
+    """The reversals of a command sequence ``u`` by more than ``band`` from its last extreme: the
+    rule ``count_switches`` compiles for plants without PWM valves (``band = REVERSAL_BAND *
+    controller.output_limit``), in plain Python for sequences from elsewhere (MPC, a bench)."""
+    ext, d, n = 0.0, 0, 0
+    for v in np.asarray(u, dtype=float):
+        ext = max(ext, v) if d > 0 else (min(ext, v) if d < 0 else ext)
+        if v > ext + band:
+            n += d < 0
+            d, ext = 1, v
+        elif v < ext - band:
+            n += d > 0
+            d, ext = -1, v
+    return int(n)
+
+
 def touched_rows(plant) -> int:
     """Rows of the work matrix the lane loops touch per step (for the L1 budget)."""
     g = _Gen(plant, 8, "euler", {k: 0 for k in _switch_idents(plant)}, True, False, 0)
