@@ -99,7 +99,7 @@ def test_kernel_source_for_every_plant_method_and_scenario_kind():
             for kind in ([("step", "input")] if replay else kinds):
                 g = H._Gen(plant, 1, method, sw, True, False, 0, kind)
                 g.col = {nm: j for j, nm in enumerate(list(g.params) + [f"init_{s}" for s in (*plant.states, *plant.memory)])}
-                src = gpu.kernel_source(g.source(), g.plain_step)
+                src = gpu.kernel_source(g.source())
                 assert "np." not in src and "cuda.local.array((NROWS, WIDTH), float64)" in src
                 assert src.splitlines()[0].startswith("def run(P, opts, dt, seeds, out, rec, bufg, cbufg")
                 compile(src, "<gpu kernel>", "exec")
