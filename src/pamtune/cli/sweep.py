@@ -37,7 +37,9 @@ def register(subparsers) -> None:
     p.add_argument("--robust", action="store_true", help="robust objective: reduce each point over the Monte Carlo "
                                                          "plant samples of the config's [robust] table (extra batch "
                                                          "instances; mean, max = worst case, or qNN)")
-    p.add_argument("--backend", choices=["numba", "reference"], help="simulator backend")
+    p.add_argument("--backend", choices=["harness", "numba", "reference", "cuda"],
+                   help="simulator backend (default $PAMTUNE_BACKEND or harness; cuda: an NVIDIA GPU, pamtune[gpu], "
+                        "with large --chunk)")
     p.add_argument("--duration", type=float, help="override scenario.duration_s [s]")
     p.add_argument("--force", action="store_true", help="allow grids above the size limit")
     p.add_argument("--overwrite", action="store_true", help="replace a store holding a different sweep")
