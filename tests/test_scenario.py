@@ -351,3 +351,56 @@ def test_scenario_initial_state_is_an_equilibrium():
     assert np.max(np.abs(b.signal("y"))) < 1e-9
     moved = pl.simulate_batch("prescribed-tondu", scenario=scn.with_(initial={}), duration_s=0.5)
     assert float(moved.metrics["peak_y"][0]) > 2e-4   # from a vented start the same trace lifts the load
+
+
+# ---------------------------------------------------------------------------------------------------
+# a parameter set's own [scenario] profile (pamtune.params.scenario_table)
+def test_a_sets_own_scenario_table_runs_its_profile(tmp_path):
+    """Profile keys in a classic set's [scenario] run that profile by default (== the explicit
+    Scenario, bit for bit), an explicit scenario= replaces it, and to_toml writes it back."""
+    path = tmp_path / "stairs.toml"
+    path.write_text('base = "thesis-table1"\n[scenario]\nsetpoint = 0.01\nprofile = "staircase"\n'
+                    'levels = 3\ndwell_s = 0.08\n')
+    p = pamtune.load_params(str(path))
+    assert p.extra["scenario"] == {"profile": "staircase", "levels": 3, "dwell_s": 0.08}
+    assert p["scenario.setpoint"] == 0.01
+    own = pamtune.simulate_batch(p, kp=KP, duration_s=DUR, record=1, objective="iae")
+    by_name = pamtune.simulate_batch(str(path), kp=KP, duration_s=DUR, record=1, objective="iae")
+    ref = pamtune.simulate_batch("thesis-table1", kp=KP, duration_s=DUR, record=1, objective="iae",
+                                 scenario=Scenario.staircase(levels=3, dwell_s=0.08, setpoint=0.01))
+    np.testing.assert_array_equal(own.data, ref.data)
+    np.testing.assert_array_equal(by_name.data, ref.data)
+    assert np.unique(np.round(own.signal("setpoint")[0], 12)).size == 3   # three stairs (the first at t = 0)
+    step = pamtune.simulate_batch(p, kp=KP, duration_s=DUR, record=1, objective="iae", scenario=Scenario.step())
+    assert not np.array_equal(step.data, own.data)
+    again = tmp_path / "again.toml"
+    again.write_text(p.to_toml())
+    assert pamtune.load_params(str(again)).extra["scenario"] == p.extra["scenario"]
+
+
+def test_a_plant_sets_own_scenario_replays_a_csv_trace(tmp_path):
+    """A prescribed-pressure set with `replay = "input"` and `replay_csv` in its own [scenario] runs
+    without a scenario argument, as the explicit replay does."""
+    np.savetxt(tmp_path / "trace.csv", TAB, delimiter=",", header="t_s,p_pa", comments="")
+    path = tmp_path / "rig.toml"
+    path.write_text('base = "prescribed-tondu"\n[scenario]\nreplay = "input"\nreplay_csv = "trace.csv"\n')
+    p = pl.load(str(path))
+    np.testing.assert_array_equal(p.extra["scenario"]["replay_table"], TAB)
+    own = pl.simulate_batch(p, duration_s=0.6, inputs={"load.mass_kg": [20.0, 30.0]})
+    ref = pl.simulate_batch("prescribed-tondu", scenario=Scenario.replay_input(TAB), duration_s=0.6,
+                            inputs={"load.mass_kg": [20.0, 30.0]})
+    np.testing.assert_array_equal(own.data, ref.data)
+    assert "replay_table = [[0.0, 0.0]" in p.to_toml()
+
+
+@pytest.mark.parametrize("text, field", [('profile = "zigzag"', "scenario.profile"),
+                                         ('replay = "pressure"', "scenario.replay"),
+                                         ('replay = "input"\nreplay_csv = "missing.csv"', "scenario.replay_csv"),
+                                         ('profile = "ramp"\nramp_s = -1.0', "scenario.ramp_s")])
+def test_bad_profile_keys_in_a_set_name_the_field(tmp_path, text, field):
+    path = tmp_path / "bad.toml"
+    path.write_text(f'base = "thesis-table1"\n[scenario]\n{text}\n')
+    with pytest.raises(pamtune.errors.ConfigError) as exc:
+        p = pamtune.load_params(str(path))
+        pamtune.simulate_batch(p, kp=1.0, duration_s=0.01)
+    assert exc.value.field == field

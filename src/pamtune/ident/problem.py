@@ -138,8 +138,8 @@ class _Problem:
         iy = np.tile(self.initial_y, mm)
         # common random numbers: noise sample k of experiment e has the same stream for every
         # candidate, so candidates differ by their parameters only
-        from ..sim import _instance_seeds
-        base = _instance_seeds(self.noise_seed, K_ * E)
+        from ..sim import instance_seeds
+        base = instance_seeds(self.noise_seed, K_ * E)
         seeds = np.tile(base, m)
         t0 = time.perf_counter()
         rec, status = simulate_experiments(self.params, inputs, initial_y=iy, duration_s=self.duration_s,

@@ -46,7 +46,7 @@ def simulate_experiments(params: ParameterSet, inputs: Mapping[str, Any], *, ini
     (ndarray, ndarray)
         ``(n, n_record, len(REC_SIGNALS))`` trajectories and ``(n,)`` status codes.
     """
-    from ..sim import _instance_seeds
+    from ..sim import instance_seeds
     from ..sim import kernel as K
     from ..sim.backends import default_backend, get_backend
     from ..sim.pack import options, pack
@@ -55,7 +55,7 @@ def simulate_experiments(params: ParameterSet, inputs: Mapping[str, Any], *, ini
     P = pack(params, inputs, n=iy.size, initial_y=iy)
     opts, dt = options(params, record_every=int(record_every), duration_s=duration_s)
     if seeds is None:
-        seeds = _instance_seeds(int(params["sensor.seed"] if seed is None else seed), P.shape[0])
+        seeds = instance_seeds(int(params["sensor.seed"] if seed is None else seed), P.shape[0])
     seeds = np.ascontiguousarray(np.asarray(seeds, dtype=np.uint64))
     out = np.empty((P.shape[0], len(K.OUT_FIELDS)))
     rec = np.empty((P.shape[0], max(int(opts[K.OPT_N_REC]), 1), K.N_SIGNALS))

@@ -20,7 +20,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ..errors import ConfigError
-from ..io import toml_value
+from ..io import toml_key, toml_value
+from .scenario_table import split_scenario
 from .spec import FIELD_BY_KEY, FIELDS, SECTIONS, Field
 
 #: Top-level tables a config may carry for other commands; kept verbatim in ``extra``.
@@ -134,6 +135,8 @@ class ParameterSet(Mapping[str, Any]):
             for f in FIELDS:
                 if f.section == s:
                     out.append(f"{f.name} = {toml_value(self._data[f.key])}" + (f"  # {f.unit}" if f.unit else ""))
+            if s == "scenario":   # the set's own profile (pamtune.params.scenario_table)
+                out += [f"{toml_key(k)} = {toml_value(v)}" for k, v in (self.extra.get("scenario") or {}).items()]
         return "\n".join(out) + "\n"
 
     def table(self) -> list[dict[str, Any]]:
@@ -163,6 +166,10 @@ def _flatten(doc: dict[str, Any], source: str) -> tuple[dict[str, Any], dict[str
         if key in SECTIONS:
             if not isinstance(val, dict):
                 raise ConfigError(key, val, f"a table [{key}]", source)
+            if key == "scenario":   # profile keys (a Scenario), not schema fields
+                val, prof = split_scenario(val, source)
+                if prof:
+                    extra["scenario"] = prof
             for name, v in val.items():
                 values[f"{key}.{name}"] = v
         elif key in EXTRA_SECTIONS:

@@ -32,6 +32,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import ConfigError
+from ..params.scenario_table import PROFILE_KEYS
 from .protocol import Field, Plant, PlantParams, ident, params_from_toml, replace_field
 
 _REGISTRY: dict[str, Plant] = {}
@@ -164,7 +165,8 @@ def load(name_or_path: str | Path | PlantParams | Any, overrides: Mapping[str, A
             raise ConfigError("base", base, f"a parameter set of plant {pl.name!r}", source)
         # the file's own values (every one it states, even one equal to the default) over the base's
         explicit = {f"{sec}.{k}": v for sec, tab in doc.items() if isinstance(tab, dict)
-                    and sec in {f.section for f in pl.fields} for k, v in tab.items()}
+                    and sec in {f.section for f in pl.fields} for k, v in tab.items()
+                    if not (sec == "scenario" and k in PROFILE_KEYS)}   # profile keys: extra["scenario"]
         p = PlantParams(pl, {**dict(b), **explicit}, name=label, source=source,
                         extra={**b.extra, **params_from_toml(pl, doc, name=label, source=source).extra})
     else:
@@ -304,7 +306,7 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
     PlantBatchResult
     """
     from .. import objectives as _obj
-    from ..sim import _instance_seeds
+    from ..sim import instance_seeds
     from ..sim import gpu as _gpu
     from ..sim import harness as H
 
@@ -312,7 +314,7 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
 
     p = load(params, plant=plant)
     pl = plant_of(p) if plant is None or isinstance(params, PlantParams) else get(plant)
-    scn = as_scenario(scenario)
+    scn = as_scenario(scenario, p)   # None: the set's own [scenario] profile, if any
     all_inputs = {**dict(inputs or {}), **per_instance}
     if scn is not None:
         all_inputs = {**scn.overrides(), **all_inputs}
@@ -357,7 +359,7 @@ def simulate_batch(params: Any = "thesis-table1", *, plant: Plant | str | None =
     for j, name in enumerate(c.columns):
         P[:, j] = vals[name]
     if seeds is None:
-        seeds = _instance_seeds(int(p["sensor.seed"] if seed is None else seed), nb)
+        seeds = instance_seeds(int(p["sensor.seed"] if seed is None else seed), nb)
     else:
         if seed is not None:
             raise ConfigError("seeds", "(array)", "either seed= or seeds=, not both")

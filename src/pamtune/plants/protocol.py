@@ -59,7 +59,8 @@ from typing import Any, Callable, Iterator, Mapping
 import numpy as np
 
 from ..errors import ConfigError
-from ..io import toml_value
+from ..io import toml_key, toml_value
+from ..params.scenario_table import split_scenario
 from ..models._jit import physics_inline
 from ..params.spec import FIELD_BY_KEY, Field
 
@@ -315,6 +316,8 @@ class PlantParams(Mapping[str, Any]):
                     v = self._data[f.key]
                     txt = toml_value(v if isinstance(v, (str, int)) else float(v))
                     out.append(f"{f.name} = {txt}" + (f"  # {f.unit}" if f.unit else ""))
+            if s == "scenario":   # the set's own profile (pamtune.params.scenario_table)
+                out += [f"{toml_key(k)} = {toml_value(v)}" for k, v in (self.extra.get("scenario") or {}).items()]
         return "\n".join(out) + "\n"
 
     @property
@@ -338,6 +341,10 @@ def params_from_toml(plant: Plant, doc: Mapping[str, Any], *, name: str, source:
         if key in ("plant", "base"):
             continue
         if key in sections and isinstance(val, dict):
+            if key == "scenario":   # profile keys (a Scenario), not schema fields
+                val, prof = split_scenario(val, source)
+                if prof:
+                    extra["scenario"] = prof
             values.update({f"{key}.{k}": v for k, v in val.items()})
         elif key in ("meta", "tune", "tuning", "labels", "sweep", "objective", "robust"):
             extra[key] = val

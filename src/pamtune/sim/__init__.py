@@ -246,6 +246,12 @@ def simulate_batch(params: ParameterSet | str | Mapping[str, Any] = "thesis-tabl
     -------
     BatchResult
     """
+    if scenario is None:   # the set's own [scenario] profile, if it has one
+        from .scenario import of_params
+
+        if isinstance(params, str):
+            params = as_params(params)
+        scenario = of_params(params)
     if scenario is not None:
         from .scenario import as_scenario
 
@@ -294,10 +300,14 @@ def simulate_batch(params: ParameterSet | str | Mapping[str, Any] = "thesis-tabl
     return res
 
 
-def _instance_seeds(seed: int, n: int) -> np.ndarray:
-    """Distinct 64-bit seeds per instance, a pure function of ``(seed, index)``."""
+def instance_seeds(seed: int, n: int) -> np.ndarray:
+    """Distinct 64-bit seeds per instance, a pure function of ``(seed, index)`` (every simulator
+    of pamtune derives its instances' sensor-noise streams from it)."""
     ss = np.random.SeedSequence(seed)
     return ss.generate_state(n, dtype=np.uint64) if n else np.empty(0, np.uint64)
+
+
+_instance_seeds = instance_seeds   # the former private name (kept for callers inside pamtune.sim)
 
 
 def simulate(params: ParameterSet | str | Mapping[str, Any] = "thesis-table1", *, kp: float | None = None,

@@ -40,8 +40,14 @@ step only; for every other profile they are NaN.
 
 In a TOML file, ``[scenario]`` keeps its step fields (``setpoint``, ``step_time_s``,
 ``duration_s``) and may add ``profile`` and the profile's parameters (``levels``, ``dwell_s``,
-``ramp_s``, ``amplitude``, ``frequency_hz``, ``table = [[t, v], ...]``, ``hold``);
-:meth:`Scenario.from_toml` reads it. Without ``profile`` the scenario is today's step.
+``ramp_s``, ``amplitude``, ``frequency_hz``, ``table = [[t, v], ...]``, ``hold``), a replayed
+input (``replay``, ``replay_table``) and CSV tables beside the file (``table_csv``,
+``replay_csv``); :meth:`Scenario.from_toml` reads it. Without ``profile`` the scenario is today's
+step. This holds for a scenario file (:meth:`Scenario.load`, ``pamtune simulate --scenario``) and
+for a **parameter set's own** ``[scenario]`` table: the set loaders keep its profile keys in
+``params.extra["scenario"]`` (:mod:`pamtune.params.scenario_table`) and ``simulate_batch`` runs
+that scenario (:func:`of_params`) when no ``scenario=`` is given; an explicit ``scenario=``
+replaces it.
 """
 from __future__ import annotations
 
@@ -52,9 +58,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..errors import ConfigError
-
-PROFILES = ("step", "staircase", "ramp", "sine", "table")
-REPLAYS = ("none", "command", "input")
+from ..params.scenario_table import PROFILES, REPLAYS, resolve_csv
 #: Layout of the batch-wide profile array handed to the compiled harness.
 PROF_NAMES = ("inv_dwell", "levels", "inv_levels", "inv_ramp", "amplitude", "omega", "hold")
 
@@ -192,16 +196,7 @@ class Scenario:
             doc = tomllib.loads(path.read_text())
         except (OSError, tomllib.TOMLDecodeError) as exc:
             raise ConfigError("scenario", str(path), f"a readable TOML file with a [scenario] table ({exc})") from None
-        sec = dict(doc.get("scenario", {}))
-        for key, dst in (("table_csv", "table"), ("replay_csv", "replay_table")):
-            if key in sec:
-                f = (path.parent / sec.pop(key))
-                try:
-                    sec[dst] = np.loadtxt(f, delimiter=",", comments="#", ndmin=2,
-                                          skiprows=0 if f.read_text().split("\n", 1)[0][:1] in "0123456789-+." else 1)
-                except (OSError, ValueError) as exc:
-                    raise ConfigError(f"scenario.{key}", str(f), f"a CSV file of (t, value) rows ({exc})") from None
-        return cls.from_toml(sec)
+        return cls.from_toml(resolve_csv(doc.get("scenario", {}), path.parent))
 
     @classmethod
     def from_bench_profile(cls, profile: Sequence[Sequence[float]], duration_s: float | None = None) -> "Scenario":
@@ -286,13 +281,28 @@ class Scenario:
         return replace(self, **kw)
 
 
-def as_scenario(s: Any) -> Scenario | None:
-    """``None``, a :class:`Scenario`, or a mapping (a ``[scenario]`` table)."""
-    if s is None or isinstance(s, Scenario):
+def as_scenario(s: Any, params: Any = None) -> Scenario | None:
+    """``None``, a :class:`Scenario`, or a mapping (a ``[scenario]`` table); ``None`` with a
+    loaded ``params`` gives the set's own scenario (:func:`of_params`)."""
+    if s is None:
+        return of_params(params) if params is not None else None
+    if isinstance(s, Scenario):
         return s
     if isinstance(s, Mapping):
         return Scenario.from_toml(s)
     raise ConfigError("scenario", s, "a pamtune.sim.scenario.Scenario or a [scenario] mapping")
 
 
-__all__ = ["Scenario", "as_scenario", "PROFILES", "REPLAYS", "PROF_NAMES"]
+def of_params(params: Any) -> Scenario | None:
+    """The scenario of a parameter set's own ``[scenario]`` table (its profile keys, kept in
+    ``params.extra["scenario"]`` by the loaders), or ``None`` when it has none."""
+    tab = (getattr(params, "extra", None) or {}).get("scenario")
+    if not tab:
+        return None
+    try:
+        return Scenario.from_toml(tab)
+    except ConfigError as exc:
+        raise ConfigError(exc.field, exc.value, exc.allowed, getattr(params, "source", None)) from None
+
+
+__all__ = ["Scenario", "as_scenario", "of_params", "PROFILES", "REPLAYS", "PROF_NAMES"]
