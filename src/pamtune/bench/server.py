@@ -815,7 +815,8 @@ class BenchServer:
             if mtype == "result":
                 st = self._trial_state(body["trial_id"])
                 if st is None:
-                    raise pr.ProtocolError("unknown_trial", f"no trial {body['trial_id']!r} (never submitted, or lost in a server restart: submit it again)")
+                    raise pr.ProtocolError("unknown_trial", f"no trial {body['trial_id']!r} (never submitted, or lost "
+                                           "in a server restart: submit it again)")
                 if st["state"] == "done" and st["result"]["status"] == "aborted:client_stall":
                     return {"ok": True, "state": "retry", "result": st["result"]}
                 if st["state"] != "done":

@@ -43,7 +43,7 @@ import sys
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -346,7 +346,7 @@ class _Gen:
         if self.plain_step or self.profile == "step":
             e(f"rec[s0 + i, k_rec, 1] = W[{H['sp']}, i] if t_new - 1e-12 >= W[{H['tstep']}, i] else W[{R('s:y0')}, i]", 5)
         elif self.profile == "table":
-            e(f"rec[s0 + i, k_rec, 1] = interp1(tab_t, tab_v, t_new, prof_hold)", 5)
+            e("rec[s0 + i, k_rec, 1] = interp1(tab_t, tab_v, t_new, prof_hold)", 5)
         else:
             sp_rec = self.sp_expr("t_new", f"W[{H['sp']}, i]", f"W[{H['tstep']}, i]", f"W[{R('s:y0')}, i]")
             e(f"rec[s0 + i, k_rec, 1] = {sp_rec}", 5)
