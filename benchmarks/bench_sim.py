@@ -224,7 +224,10 @@ def harness_section(quick: bool, asm_all: bool = True) -> dict:
         c = next(c for c in H._COMPILED.values() if c.key[0] == id(pl.get(plant_name)))
         row = {"plant": plant_name, "set": set_name, "states": len(pl.get(plant_name).states),
                "width": c.width, "rows": H.touched_rows(pl.get(plant_name)), "first_call_s": first,
-               "Msteps_per_cpu_s": n * steps / best / 1e6}
+               "Msteps_per_cpu_s": n * steps / best / 1e6,
+               # per step of state: instance-steps x continuous states (issue 12: every plant within 2x
+               # of the Table 1 loop on this measure)
+               "Mstate_steps_per_cpu_s": n * steps * len(pl.get(plant_name).states) / best / 1e6}
         if asm_all or plant_name == "pam-valves":
             row["asm"] = H.vector_report(c)
         out["plants"].append(row)
@@ -247,14 +250,17 @@ def print_harness(h: dict) -> None:
     cpu = h["cpu"]
     print(f"## plant harness\n\nCPU: {cpu['model']}; SIMD: {' '.join(cpu['simd'])}\n")
     print("| plant | set | states | width x rows | first call [s] | M inst-steps per CPU-s (1 thread) | "
-          "packed ymm / zmm / scalar arithmetic, vdivpd, vsqrtpd, vmaskmovpd |")
-    print("|---|---|---|---|---|---|---|")
+          "M state-steps per CPU-s (/ Table 1's) | packed ymm / zmm / scalar arithmetic, vdivpd, vsqrtpd, vmaskmovpd |")
+    print("|---|---|---|---|---|---|---|---|")
+    ref = next((r for r in h["plants"] if r["set"] == "thesis-table1"), h["plants"][0]).get("Mstate_steps_per_cpu_s")
     for r in h["plants"]:
         a = r.get("asm")
         asm = (f"{a['packed_ymm']} / {a['packed_zmm']} / {a['scalar']}, {a['vdivpd']}, {a['vsqrtpd']}, "
                f"{a['vmaskmov']}") if a else "-"
+        ss = r.get("Mstate_steps_per_cpu_s")
+        per_state = f"{ss:.1f} ({ss / ref:.2f})" if ss and ref else "-"
         print(f"| {r['plant']} | {r['set']} | {r['states']} | {r['width']} x {r['rows']} | {r['first_call_s']:.2f} | "
-              f"{r['Msteps_per_cpu_s']:.1f} | {asm} |")
+              f"{r['Msteps_per_cpu_s']:.1f} | {per_state} | {asm} |")
     t1 = h["plants"][0]["Msteps_per_cpu_s"]
     ck, cp = h["classic_kernel_Msteps_per_cpu_s"], h["cport_Msteps_per_cpu_s"]
     print(f"\nTable 1 (thesis-table1, PID every step): harness {t1:.1f}, classic kernel {ck:.1f}"
