@@ -186,7 +186,7 @@ def rig_b(starts: int) -> dict:
     rig = load_rig(RIG_B)
     rec = read_recording(AARL, rig.recording)
     out = {}
-    variants = [("fill iso6358, exhaust empirical exponent 1 + back pressure (the rig file)", rig)]
+    variants = [("fill iso6358 + rising creep, exhaust empirical exponent 1 + back pressure (the rig file)", rig)]
     fexp = rig.with_values({})
     fexp.unknowns = {**rig.unknowns, "valves.exhaust_flow_exponent": (0.3, 3.0)}
     variants.append(("exhaust empirical, exponent fitted", fexp))
@@ -198,6 +198,9 @@ def rig_b(starts: int) -> dict:
                     if k not in ("valves.fill_conductance_m3_per_s_pa", "valves.critical_pressure_ratio")}
     emp.unknowns.update({"valves.fill_max_flow_kg_per_s": (1e-6, 1e-1), "valves.flow_exponent": (0.3, 3.0)})
     variants.append(("fill empirical too (structure comparison)", emp))
+    nc = rig.with_values({"creep.up_fraction": 0.0, "creep.down_fraction": 0.0})
+    nc.unknowns = {k: b for k, b in rig.unknowns.items() if not k.startswith("creep.")}
+    variants.append(("no creep (structure comparison)", nc))
     vent = rec.select("phase:vent")
     iv = np.nonzero(vent)[0]
     half = iv[0] + len(iv) // 2
