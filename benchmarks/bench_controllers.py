@@ -251,18 +251,19 @@ def main(argv=None) -> int:
     mpc_kw = {}
     results = []
     t0 = time.perf_counter()
+    out = Path(a.out) if a.out else Path(__file__).parent / "results" / "controllers" / ("quick.json" if a.quick else "full.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    from pamtune.io import write_json
+    head = ""
     for name in [s.strip() for s in a.sets.split(",") if s.strip()]:
         print(f"# {name} ...", file=sys.stderr, flush=True)
         results.append(run_set(name, budget, mpc_n, mpc_kw, a.seed))
         print(f"#   {results[-1]['wall_s']:.0f} s", file=sys.stderr, flush=True)
-    head = (f"machine: {cpu_name()}, {__import__('os').cpu_count()} CPUs; budget {budget} evaluations x 8 scenarios "
-            f"per tuned method; total {time.perf_counter() - t0:.0f} s")
+        head = (f"machine: {cpu_name()}, {__import__('os').cpu_count()} CPUs; budget {budget} evaluations x 8 "
+                f"scenarios per tuned method; total {time.perf_counter() - t0:.0f} s")
+        write_json({"machine": head, "results": results}, out)   # after every set
     print(head)
     print(table(results))
-    out = Path(a.out) if a.out else Path(__file__).parent / "results" / "controllers" / ("quick.json" if a.quick else "full.json")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    from pamtune.io import write_json
-    write_json({"machine": head, "results": results}, out)
     print(f"written {out}", file=sys.stderr)
     return 0
 

@@ -39,10 +39,11 @@ __all__ = ["scenario_draws", "ScenarioEvaluator", "learn", "LearnResult", "score
 DEFAULT_LEARNER = "cma"
 #: ``delta`` bounds per weight around the PID-equivalent start.
 DELTA_RANGE = 3.0
-#: The default scenario set when a config has no ``[robust]`` table: set-point x U(0.6, 1.4),
+#: The default scenario set when a config has no ``[robust]`` table: the step (set-point - rest
+#: output) x U(0.6, 1.4),
 #: load and supply x U(0.8, 1.2) (the first field of each list the plant has), 8 scenarios, seed 0.
 DEFAULT_VARIATION = {"scenario.setpoint": (0.6, 1.4),
-                     "load": (("load.mass_kg", "joint.inertia_kg_m2"), (0.8, 1.2)),
+                     "load": (("load.mass_kg", "load.inertia_kg_m2", "joint.inertia_kg_m2"), (0.8, 1.2)),
                      "supply": (("supply.gauge_pressure_pa", "regulator.p_max_pa"), (0.8, 1.2))}
 
 
@@ -68,12 +69,17 @@ def scenario_draws(params: Any, table: Mapping[str, Any] | None = None, *, seed_
     else:
         unc: dict[str, Any] = {}
         for key, v in DEFAULT_VARIATION.items():
-            if key in fields:
+            if key == "scenario.setpoint":   # the step's size from the rest output y0
                 lo, hi = v
-                unc[key] = ["uniform", lo * float(p[key]), hi * float(p[key])]
+                y0 = _y0(p)
+                sp = float(p[key])
+                unc[key] = ["uniform", y0 + lo * (sp - y0), y0 + hi * (sp - y0)]
                 continue
             names, (lo, hi) = v
+            arm = "load.type" in pl.field_by_key and p["load.type"] == "arm"
             for k in names:
+                if k == "load.mass_kg" and arm:   # the arm's load is its inertia
+                    continue
                 if k in fields:
                     unc[k] = ["uniform", lo * float(p[k]), hi * float(p[k])]
                     break
