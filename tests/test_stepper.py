@@ -58,17 +58,17 @@ def test_regulator_pid_from_python_equals_the_simulator_with_noise_delay_and_qua
 
 def test_pam_valves_pid_from_python_equals_the_simulator():
     inputs = {"kp": [800.0, 400.0, 100.0], "load.mass_kg": [1.0, 1.2, 0.8]}
-    for phase, tol in (("off", 1e-12), ("on", 1e-8)):
-        p = pl.load("thesis-table1", {"pwm.start_phase": phase})
-        st = Stepper(p, inputs=inputs)
-        m = pid_closed_loop(st, 0.3)
-        b = pl.simulate_batch(p, inputs=inputs, duration_s=0.3, objective="iae")
-        # "off": 5.6e-15 measured. "on": 4.8e-10 measured on kp 800 - the loop's PWM limit cycle near
-        # the set-point amplifies rounding differences between two compilations of the same
-        # arithmetic (docs/simulator.md: a 1e-12 set-point change moves the 5 s IAE by up to 2.4 %)
-        np.testing.assert_allclose(m["iae"], b.cost, rtol=tol)
-        np.testing.assert_allclose(m["max_pressure_pa"], b.metrics["max_pressure_pa"], rtol=tol)
-        assert np.all(m["valve_switches"] > 0)
+    st = Stepper("thesis-table1", inputs=inputs)
+    m = pid_closed_loop(st, 0.3)
+    b = pl.simulate_batch("thesis-table1", inputs=inputs, duration_s=0.3, objective="iae")
+    # 4.8e-10 measured on kp 800 (3e-14 on the others; with pwm.start_phase = "off" 5.6e-15 on all,
+    # not run here: one more compile of each): the default on-phase PWM limit cycle near the
+    # set-point amplifies rounding differences between two compilations of the same arithmetic
+    # (docs/simulator.md: a 1e-12 set-point change moves the 5 s IAE by up to 2.4 %)
+    np.testing.assert_allclose(m["iae"], b.cost, rtol=1e-8)
+    np.testing.assert_allclose(m["max_pressure_pa"], b.metrics["max_pressure_pa"], rtol=1e-8)
+    np.testing.assert_allclose(m["t98"], b.t98, rtol=0, atol=1e-12)
+    assert np.all(m["valve_switches"] > 0)
 
 
 def test_batch_equals_one_by_one_and_states_copy_exactly():
