@@ -21,7 +21,7 @@ import pamtune.plants as pl
 from pamtune.control.mpc import run_mpc
 
 #: MPPI settings per set (chosen by hand on a few runs; docs/mpc.md)
-SETTINGS = {"thesis-table1": dict(control_period_s=0.005, horizon_s=0.1, sigma=0.2, switch_penalty=1e-6),
+SETTINGS = {"thesis-table1": dict(control_period_s=0.002, horizon_s=0.05, sigma=0.2),
             "regulator-dmsp10": dict(control_period_s=0.01, horizon_s=0.3, sigma=0.3),
             "antagonistic-pair": dict(control_period_s=0.01, horizon_s=0.3, sigma=0.3),
             "hysteretic-dmsp10": dict(control_period_s=0.01, horizon_s=0.3, sigma=0.3)}
