@@ -23,7 +23,7 @@ import sys
 from .. import __version__
 from ..errors import PamtuneError
 
-#: Sub-command modules, in the order ``--help`` lists them. A module that is absent is skipped.
+#: Sub-command modules, in the order ``--help`` lists them (each must exist: ``pamtune.cli.<name>``).
 COMMANDS = [
     "simulate", "params", "demo", "tune", "learn", "benchmark", "sweep", "plot", "schedule",
     "fit", "design", "bench", "track", "validate",
@@ -39,13 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"pamtune {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
-        try:
-            mod = importlib.import_module(f"{__name__}.{name}")
-        except ModuleNotFoundError as exc:  # a command not built yet
-            if exc.name == f"{__name__}.{name}":
-                continue
-            raise
-        mod.register(sub)
+        importlib.import_module(f"{__name__}.{name}").register(sub)
     from ._common import CleanHelpFormatter
 
     for p in _all_parsers(parser):
