@@ -183,7 +183,7 @@ class SimulationResult:
         -------
         matplotlib.figure.Figure
         """
-        from ..report.plots import plot_response
+        from .plots import plot_response
         return plot_response([self], path=path, title=title)
 
     def __repr__(self) -> str:

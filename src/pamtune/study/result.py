@@ -335,7 +335,7 @@ class TuneResult:
         """
         from .. import simulate
         from ..io import write_json
-        from ..report.plots import plot_response
+        from ..sim.plots import plot_response
 
         os.makedirs(out_dir, exist_ok=True)
         paths: dict[str, str] = {}
