@@ -128,6 +128,26 @@ def _bounds(v: Any, source: str | None) -> dict[str, tuple[float, float]]:
     return out
 
 
+def set_gain_bounds(params: Any) -> dict[str, tuple[float, float]]:
+    """Gain bounds of a loaded set: its ``[tuning]`` (or ``[tune]``) ``bounds`` table if it has one,
+    else 0 .. 10x its gains (0 .. 1 for a zero gain).
+
+    Parameters
+    ----------
+    params : ParameterSet or PlantParams
+        A loaded parameter set (``extra`` and ``controller.kp/ki/kd``).
+    """
+    extra = getattr(params, "extra", {}) or {}
+    tb = (extra.get("tuning", {}) or {}).get("bounds") or (extra.get("tune", {}) or {}).get("bounds")
+    if isinstance(tb, Mapping):
+        return {k: (float(v[0]), float(v[1])) for k, v in tb.items()}
+    out = {}
+    for k in ("kp", "ki", "kd"):
+        v = float(params[f"controller.{k}"])
+        out[k] = (0.0, 10.0 * v if v > 0 else 1.0)
+    return out
+
+
 def labels_for(params: Any) -> Labels:
     """Resolve the labels, units and tuning bounds of a parameter set.
 
@@ -148,9 +168,8 @@ def labels_for(params: Any) -> Labels:
     extra = getattr(params, "extra", {}) or {}
     source = getattr(params, "source", None)
     if hasattr(params, "plant"):   # a set of a harness plant (pamtune.plants): no load.type
-        from ..plants import default_bounds
         d = {"system": params.plant.description, "output": "output", "thesis_gains": False,
-             "bounds": default_bounds(params), "bounds_reason": "the set's [tuning] bounds, else 0-10x its gains"}
+             "bounds": set_gain_bounds(params), "bounds_reason": "the set's [tuning] bounds, else 0-10x its gains"}
     else:
         d = dict(LOAD_DEFAULTS[params["load.type"]])
     lab = extra.get("labels", {}) or {}
@@ -236,4 +255,4 @@ def extra_toml(params: Any) -> str:
     return "\n" + dumps_toml(doc) if doc else ""
 
 
-__all__ = ["Labels", "labels_for", "field_rows", "extra_toml", "output_range", "check_setpoint", "LOAD_DEFAULTS"]
+__all__ = ["Labels", "labels_for", "set_gain_bounds", "field_rows", "extra_toml", "output_range", "check_setpoint", "LOAD_DEFAULTS"]

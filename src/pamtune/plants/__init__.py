@@ -447,17 +447,11 @@ class PlantEvaluator:
 
 
 def default_bounds(params: Any) -> dict[str, tuple[float, float]]:
-    """Gain bounds of a set: its ``[tune] bounds`` table if it has one, else 0 .. 10x its gains."""
-    p = load(params)
-    extra = getattr(p, "extra", {})
-    tb = extra.get("tuning", {}).get("bounds") or extra.get("tune", {}).get("bounds")
-    if isinstance(tb, Mapping):
-        return {k: (float(v[0]), float(v[1])) for k, v in tb.items()}
-    out = {}
-    for k in ("kp", "ki", "kd"):
-        v = float(p[f"controller.{k}"])
-        out[k] = (0.0, 10.0 * v if v > 0 else 1.0)
-    return out
+    """Gain bounds of a set: its ``[tune] bounds`` table if it has one, else 0 .. 10x its gains
+    (:func:`pamtune.params.labels.set_gain_bounds` of the loaded set)."""
+    from ..params.labels import set_gain_bounds
+
+    return set_gain_bounds(load(params))
 
 
 def tune(params: Any, objective: Any = "iae", optimizer: str = "swoa", budget: int = 200, bounds: Any = None,
