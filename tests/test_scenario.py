@@ -393,6 +393,18 @@ def test_a_plant_sets_own_scenario_replays_a_csv_trace(tmp_path):
     assert "replay_table = [[0.0, 0.0]" in p.to_toml()
 
 
+def test_the_bench_runs_a_sets_own_profile(tmp_path):
+    from pamtune.bench.client import BenchEvaluator
+
+    path = tmp_path / "stairs.toml"
+    path.write_text('base = "thesis-table1"\n[scenario]\nprofile = "staircase"\nlevels = 2\ndwell_s = 0.3\n'
+                    'duration_s = 1.0\n')
+    own = BenchEvaluator("tcp://127.0.0.1:1", str(path))
+    ref = BenchEvaluator("tcp://127.0.0.1:1", "thesis-table1",
+                         profile=Scenario.staircase(levels=2, dwell_s=0.3, duration_s=1.0))
+    assert own.profile == ref.profile and len(own.profile) in (2, 3) and own.duration_s == 1.0
+
+
 @pytest.mark.parametrize("text, field", [('profile = "zigzag"', "scenario.profile"),
                                          ('replay = "pressure"', "scenario.replay"),
                                          ('replay = "input"\nreplay_csv = "missing.csv"', "scenario.replay_csv"),

@@ -254,8 +254,9 @@ class BenchEvaluator:
         Columns of ``X`` (a subset of kp, ki, kd).
     secret : bytes or str, optional
     profile : list of (t, value) or pamtune.sim.scenario.Scenario, optional
-        Set-point profile, piecewise constant (default: the scenario's step). A ``Scenario``
-        gives it (:meth:`~pamtune.sim.scenario.Scenario.bench_profile`) and its duration.
+        Set-point profile, piecewise constant (default: the set's own ``[scenario]`` profile, else
+        its step). A ``Scenario`` gives it (:meth:`~pamtune.sim.scenario.Scenario.bench_profile`)
+        and its duration.
     duration_s : float, optional
         Experiment duration (default ``scenario.duration_s``).
     policy : (MLPSpec, array), optional
@@ -275,7 +276,7 @@ class BenchEvaluator:
                  duration_s: float | None = None, policy: Any = None, **client_kw: Any):
         from .. import objectives
         from ..sim import as_params
-        from ..sim.scenario import Scenario
+        from ..sim.scenario import Scenario, of_params
         self.params = as_params(params)
         self.policy = None
         if policy is not None:   # (spec, w0): the rows are weight offsets
@@ -292,7 +293,7 @@ class BenchEvaluator:
         p = self.params
         sp = p["scenario.setpoint"]
         if profile is None or isinstance(profile, Scenario):   # the shared scenario object's profile
-            scn = profile if profile is not None else Scenario.step()
+            scn = profile if profile is not None else (of_params(p) or Scenario.step())   # the set's own
             y0 = p["load.initial_angle_deg"] if p["load.type"] == "arm" else p["load.initial_position_m"]
             ts = p["scenario.step_time_s"] if scn.step_time_s is None else scn.step_time_s
             spf = sp if scn.setpoint is None else scn.setpoint
