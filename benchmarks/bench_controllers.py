@@ -71,20 +71,13 @@ def batch_scores(b, S: int) -> dict:
     return out
 
 
-def robustness(p, run) -> dict:
-    """IAE at the nominal set-point with the load and supply field x 0.8 and x 1.2 (``run(inputs)`` ->
-    costs), the worst of the four relative to the nominal."""
-    import pamtune.plants as pl
-    from pamtune.study.learn import DEFAULT_VARIATION
-
-    fields = {f.key for f in pl.plant_of(p).lane_fields}
+def robustness(p, run, keys) -> dict:
+    """IAE at the nominal set-point with each load / supply field of ``keys`` (the scenario set's)
+    x 0.8 and x 1.2 (``run(cases)`` -> costs), the worst case relative to the nominal."""
     cases = {"nominal": {}}
-    for what in ("load", "supply"):
-        names = DEFAULT_VARIATION[what][0]
-        k = next((n for n in names if n in fields), None)
-        if k:
-            for f in (0.8, 1.2):
-                cases[f"{what} x{f}"] = {k: float(p[k]) * f}
+    for k in keys:
+        for f in (0.8, 1.2):
+            cases[f"{k} x{f}"] = {k: float(p[k]) * f}
     c = run(cases)
     nom = c["nominal"]
     worst = max(v for k, v in c.items() if k != "nominal")
@@ -159,7 +152,7 @@ def run_set(name: str, budget: int, mpc_scenarios: int, mpc_kw: dict, seed: int)
                 bb = pl.simulate_batch(p, n=1, objective="iae", inputs={k: [v] for k, v in inp.items()}, **kw_fn(inp))
                 c[label] = float(bb.cost[0])
             return c
-        return robustness(p, run)
+        return robustness(p, run, [k for k in draws["uncertainty"] if k != "scenario.setpoint"])
     out["pid"]["robustness"] = rob(lambda inp: {"kp": gains["kp"], "ki": gains["ki"], "kd": gains["kd"]})
     out["policy"]["robustness"] = rob(lambda inp: {"policy": pol})
     gn = table.gains(y0, float(p["scenario.setpoint"]))
