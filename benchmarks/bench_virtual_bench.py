@@ -113,15 +113,17 @@ def one_run(optimizer: str, seed: int, budget: int, k_rescore: int, workdir: Pat
     """
     from pamtune import optim
     from pamtune.bench.client import OfflineBenchEvaluator
+    from pamtune.optim.suites import split_variant
 
     algo = resolve(optimizer)
+    name, opts = split_variant(algo)    # development variants: NAME:opt=value/opt=value
     params = _params(workdir)
     names = list(BOUNDS)
     lo = np.array([BOUNDS[n][0] for n in names])
     hi = np.array([BOUNDS[n][1] for n in names])
     ev = OfflineBenchEvaluator(params, "iae", names, seed=1000 + seed)
     t_make, c_make = time.perf_counter(), time.process_time()
-    opt = optim.make(algo, np.c_[lo, hi].tolist(), seed=seed, noisy=True, budget=budget)
+    opt = optim.make(name, np.c_[lo, hi].tolist(), seed=seed, noisy=True, budget=budget, **opts)
     X = opt.ask(1)
     compute0, compute0_cpu = time.perf_counter() - t_make, time.process_time() - c_make
     costs, status, faults = [], [], 0

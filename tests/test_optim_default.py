@@ -57,8 +57,13 @@ def test_new_algorithms_protocol(name):
 def test_ncma_recommends_the_distribution_mean_and_its_variants():
     opt = po.make("ncma", bounds=BOUNDS, seed=1, noisy=True, budget=200)
     drive(opt, 40, 4, sd=0.05)
-    assert opt.recommendation_rule == "population-mean"
-    assert np.allclose(opt.recommend(), opt.from_unit(np.asarray(opt._es.result.xfavorite)))
+    assert opt.recommendation_rule == "selected-mean"
+    # in the interior the evaluated selected points' weighted mean is pycma's own new mean
+    assert np.allclose(opt.recommend(), opt.from_unit(np.asarray(opt._es.result.xfavorite)), atol=1e-9)
+    mean = po.make("ncma", bounds=BOUNDS, seed=1, noisy=True, budget=200, recommend="mean")
+    drive(mean, 40, 4, sd=0.05)
+    assert mean.recommendation_rule == "population-mean"
+    assert np.allclose(mean.recommend(), mean.from_unit(np.asarray(mean._es.result.xfavorite)))
     avg = po.make("ncma", bounds=BOUNDS, seed=1, noisy=True, budget=200, recommend="mean-avg",
                   avg_generations=2)
     drive(avg, 40, 4, sd=0.05)
@@ -71,6 +76,23 @@ def test_ncma_recommends_the_distribution_mean_and_its_variants():
     # population: twice pycma's default under noise, the default without
     assert opt._es.popsize == 2 * (4 + int(3 * np.log(3)))
     assert det._es.popsize == 4 + int(3 * np.log(3))
+
+
+def test_ncma_selected_mean_stays_among_the_evaluated_points_at_a_face():
+    """Optimum beyond the lower face of x0: the recommendation is the recombination-weighted mean
+    (pycma's weights) of the last generation's best points as evaluated (computed here from the
+    told batches, one generation per batch)."""
+    opt = po.make("ncma", bounds=[(0.0, 2.0), (0.0, 2.0)], seed=0, noisy=True, budget=400)
+    def f(X):
+        return (X[:, 0] + 0.3) ** 2 + (X[:, 1] - 1.0) ** 2
+    for _ in range(12):
+        X = opt.ask(opt.natural_batch)
+        y = f(X)
+        opt.tell(X, y)
+    w = np.asarray(opt._es.sp.weights)[: opt._es.sp.weights.mu]
+    ref = w @ X[np.argsort(y, kind="stable")[: w.size]] / w.sum()
+    assert np.allclose(opt.recommend(), ref)
+    assert X[:, 0].min() <= opt.recommend()[0] <= X[:, 0].max()
 
 
 def test_ncma_sigma_cap_shrinks_the_search_on_schedule():
@@ -95,7 +117,7 @@ def test_ncma_handles_one_dimension():
 def test_ncma_swoa_switches_phase_and_keeps_the_archive():
     opt = po.make("ncma-swoa", bounds=BOUNDS, seed=3, noisy=True, budget=100, switch=0.4)
     drive(opt, 10, 4, sd=0.02)
-    assert opt.phase == 1 and opt.recommendation_rule == "population-mean"
+    assert opt.phase == 1 and opt.recommendation_rule == "population-mean"   # ncma-swoa keeps "mean"
     drive(opt, 15, 4, sd=0.02)
     assert opt.phase == 2 and opt.recommendation_rule == "model-min"
     assert opt._swoa.archive[0].shape[0] == opt.n_told, "phase 2 sees every evaluation"

@@ -219,7 +219,7 @@ class NoisyAuto(CMAThenSWOA):
     def _setup(self) -> None:
         o = self.options
         o.update(switch=float(o["probe"]), width_sigmas=4.0, final_window=0.25, popsize_factor=None,
-                 sigma0=0.25, recommend="mean")
+                 sigma0=0.25, recommend="selected-mean")
         super()._setup()
         self.decision: dict[str, Any] | None = None
 

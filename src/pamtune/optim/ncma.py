@@ -10,8 +10,15 @@ deterministic replay) with settings for a noisy objective and a small budget:
   the mean from settling on an objective with additive noise;
 * recommendation ``recommend``:
 
+  ``"selected-mean"`` (default under noise)
+      the recombination-weighted mean of the last generation's selected points *as evaluated*
+      (pycma's weights, best first).  It equals pycma's new mean wherever the box does not
+      bind; near a face it stays among the evaluated points, where ``xfavorite`` (the bound
+      transform of the internal mean) can sit on the face itself: on the virtual bench the
+      mean drifted to kp = 0.1 of 0-5000 while the selected points were near kp = 300;
   ``"mean"``
-      the distribution mean ``xfavorite`` (pycma's own noise-aware recommendation);
+      the distribution mean ``xfavorite`` (pycma's own noise-aware recommendation; the
+      default before this change);
   ``"mean-avg"``
       the average of the means of the last ``avg_generations`` generations (a further
       noise average along the path of the mean);
@@ -52,8 +59,8 @@ class NoisyCMA(PyCMA):
                                      "None or a number in (0, 50]",
                                      "population / pycma's default (None: 2 if noisy else 1)"),
         "noise_handler": OptionSpec(False, one_of(True, False), "True | False", "cma.NoiseHandler"),
-        "recommend": OptionSpec("mean", one_of("mean", "mean-avg", "model"),
-                                "mean | mean-avg | model", "recommendation rule under noise"),
+        "recommend": OptionSpec("selected-mean", one_of("selected-mean", "mean", "mean-avg", "model"),
+                                "selected-mean | mean | mean-avg | model", "recommendation rule under noise"),
         "avg_generations": OptionSpec(3, pos_int, "an integer >= 1", "generations averaged"),
         "max_reevals": OptionSpec(10, pos_int, "an integer >= 1", "noise handler's maximum"),
         "sigma_final": OptionSpec(None, lambda v: v is None or positive(v), "None or a number > 0",
@@ -79,10 +86,18 @@ class NoisyCMA(PyCMA):
         finally:
             self.noisy = want_noisy
         rule = self.options["recommend"]
-        self.recommendation_rule = {"mean": "population-mean", "mean-avg": "mean-average",
-                                    "model": "model-min"}[rule] if self.noisy else "argmin-observed"
+        self.recommendation_rule = {"selected-mean": "selected-mean", "mean": "population-mean",
+                                    "mean-avg": "mean-average", "model": "model-min"}[rule] \
+            if self.noisy else "argmin-observed"
 
     def _new_generation(self) -> None:
+        fit = getattr(self, "_fit", None)
+        if hasattr(self, "_es") and fit is not None and len(fit) == len(self._X):
+            # the generation just told: its selected points as evaluated, pycma's weights
+            w = np.asarray(self._es.sp.weights, dtype=float)[: int(self._es.sp.weights.mu)]
+            order = np.argsort(np.asarray(fit, dtype=float), kind="stable")[: w.size]
+            P = np.asarray([self._X[i][: self.dim] for i in order], dtype=float)
+            self._selected_mean = np.clip(w @ P / w.sum(), 0.0, 1.0)
         if hasattr(self, "_es"):
             self._means.append(np.clip(np.asarray(self._es.mean, dtype=float)[: self.dim], 0.0, 1.0))
             del self._means[:-50]
@@ -112,6 +127,9 @@ class NoisyCMA(PyCMA):
             return (np.clip(np.asarray(r.xbest, dtype=float)[: self.dim], 0.0, 1.0)
                     if r.xbest is not None else mean)
         rule = self.options["recommend"]
+        if rule == "selected-mean":
+            sm = getattr(self, "_selected_mean", None)
+            return mean if sm is None else sm
         if rule == "mean-avg" and self._means:
             k = int(self.options["avg_generations"])
             return np.clip(np.mean(self._means[-k:], axis=0), 0.0, 1.0)
