@@ -175,7 +175,12 @@ def run_set(name: str, budget: int, mpc_scenarios: int, mpc_kw: dict, seed: int)
         for j in range(min(mpc_scenarios, S)):
             inp = {k: float(np.asarray(v)[j]) for k, v in held["inputs"].items()}
             pj = pl.load(p, {"scenario.setpoint": inp.pop("scenario.setpoint")}) if "scenario.setpoint" in inp else p
-            r = run_mpc(pj, plant_inputs=inp, seed=int(held["seed"]), **mpc_kw)
+            kw = dict(mpc_kw)
+            from pamtune.sim.harness import options
+            _, dt_, every = options(p)
+            if every * dt_ > 0.01:   # MPPI's 10 ms default, or the set's slower loop (the arm: 30 Hz)
+                kw.setdefault("control_period_s", every * dt_)
+            r = run_mpc(pj, plant_inputs=inp, seed=int(held["seed"]), **kw)
             costs.append(r.metrics["iae"])
             os_.append(r.metrics["overshoot_pct"])
             ts_.append(r.metrics["t_settle"])
