@@ -48,6 +48,9 @@ def test_learn_cli_json_policy_file_and_resume(tmp_path, capsys):
         assert d[k]["iae"] > 0 and d[k]["ci95"][0] <= d[k]["iae"] <= d[k]["ci95"][1]
         assert len(d[k]["per_scenario"]) == 3 and "switches_per_s" in d[k]
     assert d["budget"]["simulations_each"] == 36
+    pc = d["paired"]["set"]
+    r = np.array(d["policy"]["per_scenario"]) / np.array(d["pid"]["per_scenario"]) - 1
+    assert abs(pc["relative_iae_change"] - r.mean()) < 1e-12 and pc["wins"] == int((r < 0).sum())
     assert d["scenarios"]["uncertainty"]["load.mass_kg"] == ["uniform", 24.0, 36.0]
     # the saved policy, simulated afresh on the config's scenarios, gives the reported IAEs
     pol = load(out / "policy.npz")

@@ -118,6 +118,11 @@ def run(args: argparse.Namespace) -> int:
               + f" (tuned by {s['budget']['pid_optimizer']}: "
               + ", ".join(f"{k} = {v:.6g}" for k, v in q["gains"].items()) + ")")
         print(f"  held-out scenarios: policy {s['policy_heldout']['iae']:.6g}, PID {s['pid_heldout']['iae']:.6g}")
+        for where in ("set", "heldout"):
+            pc = s["paired"][where]
+            print(f"  paired ({where}): policy/PID - 1 = {100 * pc['relative_iae_change']:+.1f} % "
+                  f"[95 % CI {100 * pc['ci95'][0]:+.1f}, {100 * pc['ci95'][1]:+.1f} %], policy better on "
+                  f"{pc['wins']} of {pc['scenarios']} scenarios")
     print(f"report: {report['report']}")
     return 0
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["scenario_draws", "ScenarioEvaluator", "learn", "LearnResult", "score", "DEFAULT_LEARNER",
+__all__ = ["scenario_draws", "ScenarioEvaluator", "learn", "LearnResult", "score", "paired", "DEFAULT_LEARNER",
            "DELTA_RANGE"]
 
 #: The default optimiser over the weights (pycma's CMA-ES through :mod:`pamtune.optim`).
@@ -213,6 +213,20 @@ def score(ev: ScenarioEvaluator, x: np.ndarray, draws: Mapping[str, Any] | None 
     return out
 
 
+def paired(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
+    """The paired comparison of two :func:`score` results on the same scenarios: the mean relative
+    IAE change ``a/b - 1`` per scenario with its 95 % t interval, and how many scenarios ``a`` wins."""
+    from scipy import stats
+
+    x, y = np.asarray(a["per_scenario"], float), np.asarray(b["per_scenario"], float)
+    ok = np.isfinite(x) & np.isfinite(y) & (y > 0)
+    r = x[ok] / y[ok] - 1.0
+    n = r.size
+    m = float(r.mean()) if n else math.nan
+    h = float(stats.t.ppf(0.975, n - 1) * r.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan
+    return {"relative_iae_change": m, "ci95": [m - h, m + h], "wins": int((x < y).sum()), "scenarios": int(x.size)}
+
+
 @dataclass
 class LearnResult:
     """What :func:`learn` returns: the learned policy, the tuned PID, their scores and the studies."""
@@ -313,6 +327,8 @@ def learn(params: Any, draws: Mapping[str, Any] | None = None, *, optimizer: str
             scores["pid"] = {**score(evp, x), "gains": pid_gains}
             scores["pid_heldout"] = score(evp, x, held)
             scores["pid_config_gains"] = score(evp, np.array([kp, ki, kd]))
+            scores["paired"] = {"set": paired(scores["policy"], scores["pid"]),
+                                "heldout": paired(scores["policy_heldout"], scores["pid_heldout"])}
         scores["budget"] = {"evaluations": int(budget), "scenarios_per_evaluation": int(d["samples"]),
                             "simulations_each": int(budget) * int(d["samples"]), "optimizer": optimizer,
                             "pid_optimizer": pid_optimizer or optim.DEFAULT}
