@@ -18,6 +18,8 @@ What an evaluation is
     :meth:`pamtune.control.policy.MLPSpec.initial`), so box-bounded :mod:`pamtune.optim`
     algorithms work as well as CMA-ES.
 Fair comparison
+    The learned policy is the best evaluated weight vector, or the start (the set's PID as a policy)
+    when no evaluated vector beat it (``kept_start`` in the scores; one more evaluation).
     The PID (``kp, ki, kd`` in the set's tuning box) is tuned by :data:`pamtune.optim.DEFAULT`
     with the same number of evaluations, each on the same ``S`` scenarios: the same simulation
     budget. Both are scored on that set and on a fresh, held-out draw of it (other seed).
@@ -312,8 +314,14 @@ def learn(params: Any, draws: Mapping[str, Any] | None = None, *, optimizer: str
         w = w0 + delta
         pol = Policy(spec, w, meta={"config": getattr(p, "name", None), "optimizer": optimizer, "budget": budget,
                                     "seed": seed, "plant": plant_of(p).name})
-        scores: dict[str, Any] = {"policy": score(ev, delta), "policy_heldout": score(ev, delta, held),
-                                  "policy_start": score(ev, np.zeros(spec.n_weights))}
+        start = score(ev, np.zeros(spec.n_weights))
+        chosen = score(ev, delta)
+        if not chosen["iae"] <= start["iae"]:   # no evaluated point beat the start (= the set's PID as a policy)
+            delta, chosen = np.zeros(spec.n_weights), start
+            w = w0.copy()
+            pol = Policy(spec, w, meta={**pol.meta, "kept_start": True})
+        scores: dict[str, Any] = {"policy": chosen, "policy_heldout": score(ev, delta, held), "policy_start": start,
+                                  "kept_start": bool(not np.any(delta))}
         pid_gains: dict[str, float] = {}
         pst = None
         if pid:
