@@ -155,7 +155,7 @@ class Optimizer(abc.ABC):
         Registry name.
     recommendation_rule : str
         The rule :meth:`recommend` applies, e.g. ``"argmin-observed"``, ``"window-centre"``,
-        ``"population-mean"``, ``"gp-mean-evaluated"``.
+        ``"population-mean"``, ``"selected-mean"``, ``"gp-mean-evaluated"``.
     sequential : bool
         True when the algorithm's state advances per told point (SA): ``ask(n>1)`` then returns
         ``n`` proposals from the *current* state.
