@@ -41,7 +41,7 @@ def test_learn_cli_json_policy_file_and_resume(tmp_path, capsys):
     cfg.write_text(CFG)
     out = tmp_path / "out"
     r = subprocess.run([sys.executable, "-m", "pamtune", "learn", str(cfg), "--budget", "12", "--out", str(out),
-                        "--json", "--hidden", "4,4"], capture_output=True, text=True, timeout=600)
+                        "--json"], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     for k in ("policy", "pid"):
@@ -56,17 +56,17 @@ def test_learn_cli_json_policy_file_and_resume(tmp_path, capsys):
     pol = load(out / "policy.npz")
     p = pl.load(str(cfg))
     S = scenario_draws(p)
-    b = pl.simulate_batch(p, inputs=S["inputs"], n=3, policy=pol, objective="iae", seed=S["seed"])
+    b = pl.simulate_batch(p, inputs=S["inputs"], n=3, policy=pol, objective="iae", seed=S["seed"], count_switches=True)
     np.testing.assert_allclose(b.cost, d["policy"]["per_scenario"], rtol=1e-12)
     g = d["pid"]["gains"]
     b = pl.simulate_batch(p, inputs={**S["inputs"], **{k: np.full(3, v) for k, v in g.items()}}, n=3,
-                          objective="iae", seed=S["seed"])
+                          objective="iae", seed=S["seed"], count_switches=True)
     np.testing.assert_allclose(b.cost, d["pid"]["per_scenario"], rtol=1e-12)
     assert (out / "report.md").exists() and (out / "responses.png").stat().st_size > 1000
     # a second run without --resume refuses; with --resume and a larger budget it extends the studies
     r = _run(capsys, str(cfg), "--budget", "12", "--out", str(out), "--json")
     assert r.returncode == 2 and "--resume" in r.stdout
-    r = _run(capsys, str(cfg), "--budget", "18", "--out", str(out), "--json", "--hidden", "4,4", "--resume")
+    r = _run(capsys, str(cfg), "--budget", "18", "--out", str(out), "--json", "--resume")
     assert r.returncode == 0, r.stderr
     import optuna
     n = {s.study_name: s.n_trials for s in optuna.get_all_study_summaries(f"sqlite:///{out / 'study.db'}")}
@@ -77,7 +77,7 @@ def test_learn_cli_json_policy_file_and_resume(tmp_path, capsys):
 def test_learn_with_a_pamtune_optimizer_improves_on_its_start():
     p = pl.load("regulator-dmsp10", {"scenario.duration_s": 0.3})
     S = scenario_draws(p, {"samples": 2, "seed": 1, "uncertainty": {"load.mass_kg": ["uniform", 25.0, 35.0]}})
-    res = learn(p, S, optimizer="ncma", budget=24, hidden=(4, 4), pid=False)
+    res = learn(p, S, optimizer="ncma", budget=24, pid=False)
     assert res.scores["policy"]["iae"] <= res.scores["policy_start"]["iae"]
     assert "pid" not in res.scores
     ev = ScenarioEvaluator(p, S, "mlp", res.policy.spec, res.policy.weights)

@@ -139,14 +139,15 @@ def write_report(res: Any, params: Any, out: Path, duration: float | None) -> di
     S = int(d["samples"])
     idx = sorted({0, S // 2, S - 1})
     inputs = {k: np.asarray(v, float)[idx] for k, v in d["inputs"].items()}
+    # count_switches as in the study: the same compiled variants
     pol = simulate_batch(params, inputs=inputs, n=len(idx), policy=res.policy, record=10, duration_s=duration,
-                         seed=int(d["seed"]))
+                         seed=int(d["seed"]), count_switches=True)
     fig = matplotlib.figure.Figure(figsize=(8, 6))
     a1, a2 = fig.subplots(2, 1, sharex=True)
     runs = [("policy", pol, "-")]
     if res.pid_gains:
         pid = simulate_batch(params, inputs={**inputs, **{k: np.full(len(idx), v) for k, v in res.pid_gains.items()}},
-                             n=len(idx), record=10, duration_s=duration, seed=int(d["seed"]))
+                             n=len(idx), record=10, duration_s=duration, seed=int(d["seed"]), count_switches=True)
         runs.append(("PID", pid, "--"))
     for label, b, ls in runs:
         t = b.signal("t")
