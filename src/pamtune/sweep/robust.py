@@ -156,12 +156,13 @@ def reduce_costs(costs: np.ndarray, reduce: str) -> np.ndarray:
     return np.where(np.isnan(r), np.inf, r)
 
 
-def robust_spec(table: Mapping[str, Any]) -> dict[str, Any]:
+def robust_spec(table: Mapping[str, Any], fields: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Validate a ``[robust]`` table into the JSON-able form sweeps store and send to workers.
 
     Keys: ``samples`` (int >= 1, default 32), ``reduce`` (default ``mean``), ``seed`` (default 0),
     ``noise_std`` (optional) and ``uncertainty`` (``field -> [distribution, *parameters]``).
-    ``objective`` is ignored here (a sweep has its own ``--objective``).
+    ``objective`` is ignored here (a sweep has its own ``--objective``). ``fields``: the plant's
+    per-instance fields for the uncertainty's keys (see :func:`sample_uncertainty`).
     """
     tab = dict(table)
     known = {"samples", "reduce", "objective", "seed", "noise_std", "uncertainty"}
@@ -174,7 +175,7 @@ def robust_spec(table: Mapping[str, Any]) -> dict[str, Any]:
     reduce = str(tab.get("reduce", "mean"))
     reduce_costs(np.zeros((1, 1)), reduce)
     unc = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in dict(tab.get("uncertainty", {})).items()}
-    sample_uncertainty({k: (tuple(v) if isinstance(v, list) else v) for k, v in unc.items()}, 1, 0)
+    sample_uncertainty({k: (tuple(v) if isinstance(v, list) else v) for k, v in unc.items()}, 1, 0, fields=fields)
     noise = tab.get("noise_std")
     if noise is not None and not (isinstance(noise, (int, float)) and noise >= 0):
         raise ConfigError("robust.noise_std", noise, "a number >= 0 (output units)")
