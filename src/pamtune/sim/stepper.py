@@ -57,13 +57,12 @@ and numba caches its machine code beside it.
 """
 from __future__ import annotations
 
-import hashlib
-import importlib.util
 import math
 import os
 import sys
 import threading
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -309,26 +308,10 @@ def compile_stepper(plant, *, method: str = "euler", switches: Mapping[str, str]
         if ckey in _COMPILED:
             return _COMPILED[ckey]
         src, rows, signals, columns = _generate(plant, method, chosen, replay)
-        from .cache import kernel_digest, source_files
-
-        h = hashlib.sha256(src.encode())
-        h.update(kernel_digest(source_files(H.HARNESS_SOURCES + ("sim/stepper.py",))
-                               + list(plant.source_files())).encode())
-        digest = h.hexdigest()[:24]
-        safe = "".join(c if c.isalnum() else "_" for c in plant.name)
-        path = H.cache_dir() / f"stepper_{safe}_{digest}.py"
-        if not path.exists():
-            tmp = path.with_suffix(f".tmp{os.getpid()}")
-            tmp.write_text(src)
-            os.replace(tmp, path)
-        modname = f"_pamtune_stepper_{safe}_{digest}"
-        spec = importlib.util.spec_from_file_location(modname, path)
-        mod = importlib.util.module_from_spec(spec)
-        mod.__dict__.update(rhs=plant.rhs, actuate=plant.actuate, measure=plant.measure, valid=plant.valid,
-                            derivative_filter_coefficient=derivative_filter_coefficient,
-                            normal=register_jitable(H._normal))
-        spec.loader.exec_module(mod)
-        sys.modules[modname] = mod
+        mod, path = H.import_generated(
+            "stepper", plant, src, [Path(__file__).resolve()],
+            dict(rhs=plant.rhs, actuate=plant.actuate, measure=plant.measure, valid=plant.valid,
+                 derivative_filter_coefficient=derivative_filter_coefficient, normal=register_jitable(H._normal)))
         cache = os.environ.get("PAMTUNE_NO_CACHE", "") == ""
         jit = numba.njit(nogil=True, cache=cache, fastmath=H._FASTMATH, error_model="numpy")
         reset, adv = jit(mod.reset_lanes), jit(mod.advance)
