@@ -84,3 +84,58 @@ def test_learn_with_a_pamtune_optimizer_improves_on_its_start():
     # the evaluator's cost at delta = 0 is the policy's mean IAE over the set
     assert abs(ev.evaluate(np.zeros((1, res.policy.spec.n_weights)), ["t"]).costs[0]
                - res.scores["policy"]["iae"]) < 1e-15
+
+
+def test_switch_penalty_acts_and_json_reports_both_rates(tmp_path, capsys):
+    """The penalised cost is IAE x (1 + w max(0, s/s_ref - 1)) of an independent simulation; the
+    CLI's JSON gives IAE and switches/s of both controllers, their paired changes and the verdict,
+    and the saved policy's switching agrees with a fresh simulation."""
+    from pamtune.study.learn import switch_penalised
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(CFG)
+    p = pl.load(str(cfg))
+    S = scenario_draws(p)
+    n = int(S["samples"])
+    X = np.array([[16.0, 400.0, 1.8], [60.0, 2000.0, 6.0]])   # a mild and an aggressive gain set
+    iae, sw = [], []
+    for x in X:
+        b = pl.simulate_batch(p, inputs={**S["inputs"], **{k: np.full(n, v) for k, v in zip(("kp", "ki", "kd"), x)}},
+                              n=n, objective="iae", seed=S["seed"], count_switches=True)
+        iae.append(float(np.mean(b.cost)))
+        sw.append(float(np.mean(b.metrics["switches_per_s"])))
+    lo, hi = int(np.argmin(sw)), int(np.argmax(sw))
+    assert sw[hi] > sw[lo]   # the two gain sets switch differently: the penalty has something to act on
+    ev = ScenarioEvaluator(p, S, "pid", switch_penalty=2.0, switch_ref_per_s=sw[lo])
+    c = ev.evaluate(X, ["a", "b"]).costs
+    np.testing.assert_allclose(c[lo], iae[lo], rtol=1e-12)           # at the reference: the IAE alone
+    np.testing.assert_allclose(c[hi], iae[hi] * (1 + 2.0 * (sw[hi] / sw[lo] - 1)), rtol=1e-12)
+    assert c[hi] > iae[hi]
+    # same IAE, more switches: worse; IAE alone with w = 0
+    assert np.all(np.diff(switch_penalised(1.0, [50.0, 100.0, 150.0], 2.0, 100.0)) >= [0, 0.99])
+    assert switch_penalised(3.0, 1e3, 0.0, 1.0) == 3.0
+
+    out = tmp_path / "out"
+    r = _run(capsys, str(cfg), "--budget", "6", "--switch-penalty", "5", "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    ob = d["objective"]
+    assert ob["switch_penalty"] == 5 and ob["switch_ref"] == "pid"
+    assert ob["switch_ref_per_s"] == d["pid"]["switches_per_s"]
+    pol, pid = d["policy"], d["pid"]
+    assert abs(pol["cost"] - pol["iae"] * (1 + 5 * max(0.0, pol["switches_per_s"] / ob["switch_ref_per_s"] - 1))) \
+        < 1e-12 * pol["cost"]
+    for where, a, b in (("set", pol, pid), ("heldout", d["policy_heldout"], d["pid_heldout"])):
+        pc = d["paired"][where]
+        ds = np.array(a["switches_per_scenario"]) - np.array(b["switches_per_scenario"])
+        assert abs(pc["switches_change_per_s"] - ds.mean()) < 1e-9
+        assert pc["switches_change_ci95"][0] <= pc["switches_change_per_s"] <= pc["switches_change_ci95"][1]
+        assert pc["meets"]["both"] == (pc["ci95"][1] < 0 and ds.mean() <= 0)
+    polf = load(out / "policy.npz")
+    b = pl.simulate_batch(p, inputs=S["inputs"], n=n, policy=polf, objective="iae", seed=S["seed"],
+                          count_switches=True)
+    np.testing.assert_allclose(b.metrics["switches_per_s"], pol["switches_per_scenario"], rtol=1e-12)
+    np.testing.assert_allclose(b.cost, pol["per_scenario"], rtol=1e-12)
+    # the reference needs a tuned PID
+    r = _run(capsys, str(cfg), "--budget", "6", "--switch-penalty", "5", "--no-pid", "--out", str(tmp_path / "o2"))
+    assert r.returncode == 2 and "--switch-ref" in r.stderr

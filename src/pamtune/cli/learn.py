@@ -6,6 +6,7 @@ Examples::
     pamtune learn thesis-table1 --budget 1800 --out reports/learn-t1
     pamtune learn regulator-dmsp10 --optimizer ncma --budget 600 --out out/ --json
     pamtune learn my.toml --out out/ --resume          # continue the study in out/study.db
+    pamtune learn thesis-table1 --switch-penalty 10 --out out/   # IAE x (1 + 10 max(0, s/s_PID - 1))
 
 The scenario set is the config's ``[robust]`` table (``samples``, ``seed``, ``reduce``,
 ``uncertainty`` over any per-instance field of the plant, ``scenario.setpoint`` included; see
@@ -41,6 +42,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", default="0", help="optimiser seed and the hidden layers' start (default 0)")
     p.add_argument("--duration", help="simulated time per scenario [s] (default scenario.duration_s)")
     p.add_argument("--no-pid", action="store_true", help="do not tune the PID (no comparison)")
+    p.add_argument("--switch-penalty", default="0",
+                   help="w >= 0: the policy's cost is IAE x (1 + w max(0, s / s_ref - 1)), s its valve switches "
+                   "per second (the set's mean); 0 (default): the IAE alone")
+    p.add_argument("--switch-ref", default="pid", choices=["pid", "start"],
+                   help="s_ref: the tuned PID's switching rate (default; the PID is tuned first) or the start "
+                   "policy's (the set's PID)")
     add_output_argument(p, "--out", kind="dir", required=True,
                         help="directory for the study (study.db), policy.npz, report.md, responses.png, result.json")
     p.add_argument("--resume", action="store_true", help="continue the study stored in OUT/study.db")
@@ -77,6 +84,14 @@ def run(args: argparse.Namespace) -> int:
     opt = args.optimizer or DEFAULT_LEARNER
     if opt not in optim.available():
         raise ConfigError("--optimizer", opt, "one of " + ", ".join(optim.available()))
+    try:
+        w = float(str(args.switch_penalty).strip())
+    except ValueError:
+        w = math.nan
+    if not (math.isfinite(w) and 0 <= w <= 1e6):
+        raise ConfigError("--switch-penalty", args.switch_penalty, "a number in [0, 1e6] (0: the IAE alone)")
+    if w > 0 and args.switch_ref == "pid" and args.no_pid:
+        raise ConfigError("--switch-ref", "pid", "'start' with --no-pid (no tuned PID to take the rate from)")
     duration = None
     if args.duration is not None:
         try:
@@ -93,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
     draws = scenario_draws(params)
     progress = not args.json and not args.no_progress and sys.stderr.isatty()
     res = learn(params, draws, optimizer=opt, budget=budget, seed=seed, storage=str(db), hidden=hidden,
-                duration_s=duration, progress=progress, pid=not args.no_pid)
+                duration_s=duration, progress=progress, pid=not args.no_pid,
+                switch_penalty=w, switch_ref=args.switch_ref)
     res.policy.save(out / "policy.npz")
     report = write_report(res, params, out, duration)
     summary = {k: v for k, v in res.scores.items()}
@@ -109,6 +125,10 @@ def run(args: argparse.Namespace) -> int:
     pol = s["policy"]
     print(f"learned {res.policy.spec.describe()} on {params.name} with {opt}: {budget} evaluations x "
           f"{draws['samples']} scenarios in {res.wall_s:.1f} s (studies in {db})")
+    ob = s["objective"]
+    if ob["switch_penalty"] > 0:
+        print(f"  objective IAE x (1 + {ob['switch_penalty']:g} max(0, s / s_ref - 1)), s_ref = "
+              f"{ob['switch_ref_per_s']:.4g} switches/s ({ob['switch_ref']})")
     print(f"  policy IAE {pol['iae']:.6g} [95 % CI {pol['ci95'][0]:.6g}, {pol['ci95'][1]:.6g}]"
           + (f", {pol['switches_per_s']:.3g} switches/s" if "switches_per_s" in pol else ""))
     if "pid" in s:
@@ -123,6 +143,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"  paired ({where}): policy/PID - 1 = {100 * pc['relative_iae_change']:+.1f} % "
                   f"[95 % CI {100 * pc['ci95'][0]:+.1f}, {100 * pc['ci95'][1]:+.1f} %], policy better on "
                   f"{pc['wins']} of {pc['scenarios']} scenarios")
+            if "meets" in pc:
+                print(f"    switches policy - PID = {pc['switches_change_per_s']:+.3g} /s [95 % CI "
+                      f"{pc['switches_change_ci95'][0]:+.3g}, {pc['switches_change_ci95'][1]:+.3g}]; lower IAE at "
+                      f"<= switches: {'yes' if pc['meets']['both'] else 'no'}"
+                      f" (with the switching CI: {'yes' if pc['meets']['both_ci'] else 'no'})")
     print(f"report: {report['report']}")
     return 0
 
