@@ -185,19 +185,11 @@ def compile_plant(plant, *, method: str = "euler", switches: Mapping[str, str] |
     from numba.extending import register_jitable
 
     from ..control.pid import derivative_filter_coefficient, pid_update, pid_update_r
-    from ..plants.protocol import ident
 
     check_available()
-    if method not in ("euler", "rk4"):
-        raise ConfigError("simulation.method", method, "'euler' or 'rk4'")
+    chosen = H.resolve_switches(plant, method, switches)
     if not (isinstance(law, str) and law == "pid"):
         raise ConfigError("controller.law", law, "'pid' on the cuda backend (policies run on the CPU harness)")
-    chosen: dict[str, int] = {}
-    for key, table in plant.switches.items():
-        val = (switches or {}).get(key, plant.field_by_key[key].default)
-        if val not in table:
-            raise ConfigError(key, val, "one of " + ", ".join(table))
-        chosen[ident(key)] = int(table[val])
     skind = ("step", "none") if scenario is None else tuple(getattr(scenario, "kind", scenario))
     key = (id(plant), method, tuple(sorted(chosen.items())), bool(anti_windup), bool(d_on_meas), int(correction),
            skind, bool(count_switches), simulator_enabled())

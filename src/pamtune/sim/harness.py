@@ -742,6 +742,28 @@ def _library_digest(plant_files=()) -> str:
     return kernel_digest(source_files(HARNESS_SOURCES) + list(plant_files))
 
 
+def resolve_switches(plant, method: str, switches: Mapping[str, str] | None) -> dict[str, int]:
+    """Check ``method`` and turn the plant's chosen switch values into the integer constants the
+    generated code is compiled with (``{identifier: code}``; unset switches take their field's default).
+
+    Raises
+    ------
+    ConfigError
+        An unknown method, or a switch value outside its field's choices.
+    """
+    from ..plants.protocol import ident
+
+    if method not in ("euler", "rk4"):
+        raise ConfigError("simulation.method", method, "'euler' or 'rk4'")
+    chosen: dict[str, int] = {}
+    for key, table in plant.switches.items():
+        val = (switches or {}).get(key, plant.field_by_key[key].default)
+        if val not in table:
+            raise ConfigError(key, val, "one of " + ", ".join(table))
+        chosen[ident(key)] = int(table[val])
+    return chosen
+
+
 def import_generated(kind: str, plant, src: str, extra_files: Sequence[Path] = (),
                      env: Mapping[str, Any] | None = None) -> tuple[Any, Path]:
     """Write a generated source to the cache once and import it as a module.
@@ -873,17 +895,7 @@ def compile_plant(plant, *, method: str = "euler", switches: Mapping[str, str] |
     from ..control.pid import derivative_filter_coefficient, pid_update, pid_update_r
     from ..control.policy import mlp_forward, policy_features
 
-    if method not in ("euler", "rk4"):
-        raise ConfigError("simulation.method", method, "'euler' or 'rk4'")
-    sw_ids = _switch_idents(plant)
-    chosen: dict[str, int] = {}
-    for key, table in plant.switches.items():
-        from ..plants.protocol import ident
-        val = (switches or {}).get(key, plant.field_by_key[key].default)
-        if val not in table:
-            raise ConfigError(key, val, "one of " + ", ".join(table))
-        chosen[ident(key)] = int(table[val])
-    del sw_ids
+    chosen = resolve_switches(plant, method, switches)
     width = int(width or choose_width(plant))
     skind = ("step", "none") if scenario is None else tuple(getattr(scenario, "kind", scenario))
     if isinstance(law, str) and law == "pid":

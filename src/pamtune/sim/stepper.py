@@ -293,16 +293,8 @@ def compile_stepper(plant, *, method: str = "euler", switches: Mapping[str, str]
     from numba.extending import register_jitable
 
     from ..control.pid import derivative_filter_coefficient
-    from ..plants.protocol import ident
 
-    if method not in ("euler", "rk4"):
-        raise ConfigError("simulation.method", method, "'euler' or 'rk4'")
-    chosen: dict[str, int] = {}
-    for key, table in plant.switches.items():
-        val = (switches or {}).get(key, plant.field_by_key[key].default)
-        if val not in table:
-            raise ConfigError(key, val, "one of " + ", ".join(table))
-        chosen[ident(key)] = int(table[val])
+    chosen = H.resolve_switches(plant, method, switches)
     ckey = (id(plant), method, tuple(sorted(chosen.items())), bool(replay))
     with _LOCK:
         if ckey in _COMPILED:
