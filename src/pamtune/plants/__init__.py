@@ -431,12 +431,9 @@ class PlantEvaluator:
         return self
 
     def evaluate(self, X: np.ndarray, trial_ids: list[str]):
-        from ..study.evaluator import STORED_METRICS, EvalResult
+        from ..study.evaluator import STORED_METRICS, EvalResult, trial_matrix
 
-        X = np.atleast_2d(np.asarray(X, dtype=float))
-        if X.shape[1] != len(self.names) or len(trial_ids) != X.shape[0]:
-            raise ConfigError("evaluate(X, trial_ids)", f"X{X.shape}, {len(trial_ids)} ids",
-                              f"X of shape (n, {len(self.names)}) and n trial ids")
+        X = trial_matrix(X, trial_ids, self.names)
         self.calls += 1
         b = simulate_batch(self.params, plant=self.plant, objective=self._objective,
                            inputs={nm: X[:, j].copy() for j, nm in enumerate(self.names)},

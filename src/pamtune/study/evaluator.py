@@ -93,6 +93,21 @@ class Evaluator(Protocol):
         ...
 
 
+def trial_matrix(X: Any, trial_ids: Sequence[str], names: Sequence[str]) -> np.ndarray:
+    """``X`` as a float matrix of shape (n, len(names)), checked against one trial id per row.
+
+    Raises
+    ------
+    ConfigError
+        The shape does not match the parameter names or the number of trial ids.
+    """
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    if X.shape[1] != len(names) or len(trial_ids) != X.shape[0]:
+        raise ConfigError("evaluate(X, trial_ids)", f"X{X.shape}, {len(trial_ids)} ids",
+                          f"X of shape (n, {len(names)}) and n trial ids")
+    return X
+
+
 def seed_from_id(*parts: Any) -> int:
     """A 63-bit seed that is a pure function of ``parts`` (stable across runs and machines).
 
@@ -296,10 +311,7 @@ class SimEvaluator:
         """
         from .. import sim
 
-        X = np.atleast_2d(np.asarray(X, dtype=float))
-        if X.shape[1] != len(self.names) or len(trial_ids) != X.shape[0]:
-            raise ConfigError("evaluate(X, trial_ids)", f"X{X.shape}, {len(trial_ids)} ids",
-                              f"X of shape (n, {len(self.names)}) and n trial ids")
+        X = trial_matrix(X, trial_ids, self.names)
         inputs, kw = self._inputs(X, trial_ids)
         self.calls += 1
         b = sim.simulate_batch(self.params, objective=self._objective, inputs=inputs,

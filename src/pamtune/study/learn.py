@@ -229,12 +229,9 @@ class ScenarioEvaluator:
 
     def evaluate(self, X: np.ndarray, trial_ids: list[str]):
         from ..sweep.robust import reduce_costs
-        from .evaluator import EvalResult
+        from .evaluator import EvalResult, trial_matrix
 
-        X = np.atleast_2d(np.asarray(X, dtype=float))
-        if X.shape[1] != len(self.names) or len(trial_ids) != X.shape[0]:
-            raise ConfigError("evaluate(X, trial_ids)", f"X{X.shape}, {len(trial_ids)} ids",
-                              f"X of shape (n, {len(self.names)}) and n trial ids")
+        X = trial_matrix(X, trial_ids, self.names)
         self.calls += 1
         b, C = self.simulate(X)
         cost = reduce_costs(C, self.draws["reduce"])
